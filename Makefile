@@ -1,0 +1,38 @@
+# wetdem: wet granular DEM study package. Every target runs /usr/bin/python3 (YADE's interpreter).
+PY      := /usr/bin/python3
+DEBS    := yade python3-numpy python3-scipy python3-matplotlib python3-pandas python3-pytest
+STAMP   := .setup.stamp
+SUDO    := $(shell [ "$$(id -u)" = 0 ] && echo "" || (command -v sudo >/dev/null && echo sudo || echo NOSUDO))
+BACKEND ?= reference
+
+.PHONY: setup test demo bench clean help
+
+help:
+	@echo "make demo   - set up, then run one small scene of each kind and draw its pictures"
+	@echo "make test   - set up, then run the test suite (smoke sizes, < 10 min)"
+	@echo "make bench  - throughput of both backends, written to results/bench/"
+	@echo "make setup  - install YADE and the Python packages from Debian (idempotent)"
+
+# Idempotent: installs only what dpkg does not already report as installed.
+setup: $(STAMP)
+$(STAMP):
+	@missing=$$(for p in $(DEBS); do dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "ok installed" || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  if [ "$(SUDO)" = NOSUDO ]; then echo "make setup: need root or sudo to apt-get install:$$missing" >&2; exit 1; fi; \
+	  echo "installing:$$missing"; \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $$missing; \
+	fi
+	@$(PY) -c "import numpy, scipy, matplotlib, pandas, pytest" && $(PY) -c "from wetlib.yade_env import import_yade; import_yade()" >/dev/null
+	@touch $@
+
+test: setup
+	$(PY) -m pytest -q tests
+
+demo: setup
+	$(PY) -m wetlib demo --out results/demo
+
+bench: setup
+	$(PY) -m wetlib bench --out results/bench
+
+clean:
+	rm -rf $(STAMP) runs cache

@@ -1,0 +1,98 @@
+"""Liquid-bridge state and forces, shared by both backends (SPEC sections 3-4).
+
+Life cycle (hysteresis): a bridge forms only when its two surfaces touch
+(delta <= 0), lives while delta <= d_rupt, and is gone once delta > d_rupt
+until the next contact. Before `wet()` is called no bridge forms at all.
+Each bridge keeps its own volume V_b (no migration); a bridge formed after
+wetting gets the wetting-time volume V_b0 (see the README's decisions).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .forces import (bridge_radius, capillary_force, decay_length, rupture_distance,
+                     size_ratio, viscous_force)
+from .neighbours import PairGeometry, PairTable
+from .params import Liquid
+
+
+class LiquidBridges:
+    def __init__(self, liquid: Liquid, delta0: float, n_particles: int):
+        if liquid.is_dry:
+            raise ValueError("a dry liquid (gamma_s = eta = 0) needs no bridge engine")
+        self.liquid = liquid
+        self.delta0 = float(delta0)
+        self.n_particles = n_particles
+        self.xi = liquid.xi
+        self.wetted = False
+        self.V_b0 = liquid.V_b
+        self.n_formed = 0
+        self.n_ruptured = 0
+        # per-bridge constants are fixed when the bridge forms
+        self.table = PairTable(alive=(False, ()), V_b=(0.0, ()), R=(0.0, ()),
+                               lam=(1.0, ()), d_rupt=(-np.inf, ()))
+
+    def d_rupt_max(self) -> float:
+        """Longest reach of a bridge beyond contact (sets the neighbour-list reach)."""
+        if self.V_b0 is None:
+            raise RuntimeError("V_b0 is known only after wetting")
+        return float(rupture_distance(self.V_b0, self.liquid.theta))
+
+    def on_rebuild(self, keys):
+        self.table.remap(keys)
+
+    def _allowed(self, g: PairGeometry):
+        if self.liquid.wet_walls:
+            return np.ones(len(g.j), dtype=bool)
+        return g.j < self.n_particles
+
+    def wet(self, g: PairGeometry, V_solid: float):
+        """Switch the liquid on: bridges on the pairs in contact now; fix V_b0."""
+        touching = (g.delta <= 0) & self._allowed(g)
+        if self.V_b0 is None:
+            n0 = int(touching.sum())
+            if n0 == 0:
+                raise ValueError("no pair in contact at wetting: cannot share the liquid content w")
+            self.V_b0 = self.liquid.w * V_solid / n0
+        self.wetted = True
+        self._form(g, touching)
+
+    def _form(self, g: PairGeometry, new):
+        t = self.table
+        if not new.any():
+            return
+        R = bridge_radius(g.Ri[new], g.Rj[new])
+        t["alive"][new] = True
+        t["V_b"][new] = self.V_b0
+        t["R"][new] = R
+        t["lam"][new] = decay_length(self.V_b0, R, size_ratio(g.Ri[new], g.Rj[new]),
+                                     self.liquid.lambda_c)
+        t["d_rupt"][new] = rupture_distance(self.V_b0, self.liquid.theta)
+        self.n_formed += int(new.sum())
+
+    def update(self, g: PairGeometry):
+        """Advance the life cycle to the current geometry: rupture, then formation."""
+        t = self.table
+        alive = t["alive"]
+        broken = alive & (g.delta > t["d_rupt"])
+        if broken.any():
+            alive[broken] = False
+            self.n_ruptured += int(broken.sum())
+        if self.wetted:
+            self._form(g, (~alive) & (g.delta <= 0) & self._allowed(g))
+        return t["alive"]
+
+    def forces(self, g: PairGeometry):
+        """Life-cycle update, then (f_c, f_v): repulsive-positive scalars per pair."""
+        alive = self.update(g)
+        t = self.table
+        zero = np.zeros(len(g.delta))
+        fc = (np.where(alive, capillary_force(g.delta, t["R"], self.xi, t["lam"], t["d_rupt"]), 0.0)
+              if self.xi > 0 else zero)
+        fv = (np.where(alive, viscous_force(g.delta, g.vn, t["R"], self.liquid.eta, self.delta0), 0.0)
+              if self.liquid.eta > 0 else zero)
+        return fc, fv
+
+    @property
+    def n_alive(self) -> int:
+        return int(self.table["alive"].sum())

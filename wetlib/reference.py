@@ -1,0 +1,201 @@
+"""Independent NumPy reference DEM: spheres, fixed spheres, planar walls, periodic y.
+
+It integrates SPEC.md exactly, with the scheme of YADE's NewtonIntegrator
+(damping 0): forces from x(t) and the stored velocity v(t - dt/2), then
+v(t + dt/2) = v(t - dt/2) + a dt and x(t + dt) = x(t) + v(t + dt/2) dt.
+Everything per step is vectorised over pairs; there is no Python loop over
+particles or pairs.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .bridges import LiquidBridges
+from .forces import normal_contact_force, rotate_spring, tangential_force
+from .neighbours import PairTable, VerletList, Walls, pair_geometry
+from .params import Params
+from .timestep import check_timestep, critical_timesteps, sphere_mass
+
+
+class BlowUp(RuntimeError):
+    """The integration diverged (NaN or runaway energy)."""
+
+
+class ReferenceEngine:
+    def __init__(self, pos, radii, params: Params, walls: Walls = None, fixed=None,
+                 gravity=(0.0, 0.0, -9.81), period_y=None, vel=None, z_ref=0.0):
+        self.p = params
+        mat, num = params.material, params.numerics
+        self.pos = np.array(pos, dtype=float)
+        self.radii = np.asarray(radii, dtype=float)
+        n = len(self.pos)
+        self.n = n
+        self.walls = walls if walls is not None else Walls.empty()
+        self.fixed = np.zeros(n, dtype=bool) if fixed is None else np.asarray(fixed, dtype=bool)
+        self.vel = np.zeros((n, 3)) if vel is None else np.array(vel, dtype=float)
+        self.vel[self.fixed] = 0.0
+        self.angvel = np.zeros((n, 3))
+        self.mass = sphere_mass(self.radii, mat.rho)
+        self.inv_m = np.where(self.fixed, 0.0, 1.0 / self.mass)
+        self.inv_I = np.where(self.fixed, 0.0, 1.0 / (0.4 * self.mass * self.radii ** 2))
+        self.g = np.asarray(gravity, dtype=float)
+        self.g_mobile = np.where(self.fixed[:, None], 0.0, self.g[None, :])
+        self.period_y = period_y
+        self.z_ref = z_ref
+        self.dt = num.dt
+        self.time = 0.0
+        self.step_count = 0
+        mobile = ~self.fixed
+        self.d_mean = 2.0 * float(self.radii[mobile].mean())
+        self.delta0 = params.liquid.delta0_rel * self.d_mean
+        self.dt_report = check_timestep(
+            critical_timesteps(self.radii[mobile], mat, params.liquid, num, self.delta0,
+                               has_walls=len(self.walls) > 0 or bool(self.fixed.any())),
+            allow_unsafe=num.allow_unsafe_dt)
+        self.bridges = None if params.liquid.is_dry else LiquidBridges(params.liquid, self.delta0, n)
+        reach = 0.0
+        if self.bridges is not None and self.bridges.V_b0 is not None:
+            reach = self.bridges.d_rupt_max()
+        fixed_ = self.fixed
+        self.verlet = VerletList(self.radii, reach, num.skin_rel * self.d_mean, period_y,
+                                 pair_filter=lambda i, j: ~(fixed_[i] & fixed_[np.minimum(j, n - 1)] & (j < n)))
+        self.contacts = PairTable(u=(0.0, (3,)), n_prev=(0.0, (3,)))
+        self.energy = dict(D_normal=0.0, D_tangential=0.0, D_lubrication=0.0,
+                           W_capillary=0.0, W_walls=0.0)
+        self._E_t_spring = 0.0
+        self.wall_force = np.zeros((len(self.walls), 3))
+        self.last = None
+        self._rebuild()
+        self.E0 = None
+
+    # ------------------------------------------------------------------ setup
+    def _rebuild(self):
+        self.verlet.build(self.pos, self.walls)
+        keys = self.verlet.keys(self.n, len(self.walls))
+        self.contacts.remap(keys)
+        if self.bridges is not None:
+            self.bridges.on_rebuild(keys)
+
+    def geometry(self):
+        return pair_geometry(self.verlet.i, self.verlet.j, self.pos, self.vel, self.angvel,
+                             self.radii, self.walls, self.period_y)
+
+    def wet(self):
+        """Switch the liquid on: bridges on the pairs in contact now."""
+        if self.bridges is None:
+            raise ValueError("the liquid is dry (gamma_s = eta = 0): nothing to wet")
+        V_solid = float(np.sum(4.0 / 3.0 * math.pi * self.radii[~self.fixed] ** 3))
+        self.bridges.wet(self.geometry(), V_solid)
+        reach = self.bridges.d_rupt_max()
+        if reach > self.verlet.reach:
+            self.verlet.reach = reach
+            self._rebuild()
+            self.bridges.update(self.geometry())
+
+    # ------------------------------------------------------------------- step
+    def step(self):
+        mat, num = self.p.material, self.p.numerics
+        dt = self.dt
+        if self.verlet.needs_rebuild(self.pos, self.walls):
+            self._rebuild()
+        g = self.geometry()
+        i, j = g.i, g.j
+        contact = g.delta < 0
+        fn = normal_contact_force(g.delta, g.vn, mat.kn, mat.gamma_n, num.clip_normal)
+        is_wall = j >= self.n
+        jp = np.where(is_wall, 0, j)
+        wj = np.where(is_wall[:, None], 0.0, self.angvel[jp])
+        u = rotate_spring(self.contacts["u"], self.contacts["n_prev"], g.n, self.angvel[i], wj, dt)
+        ft, u = tangential_force(u, g.vt, fn, mat.kt, mat.gamma_t, mat.mu, dt, num.coulomb)
+        ft[~contact] = 0.0
+        u[~contact] = 0.0
+        self.contacts["u"] = u
+        self.contacts["n_prev"] = g.n
+        F = fn
+        fc = fv = None
+        if self.bridges is not None:
+            fc, fv = self.bridges.forces(g)
+            F = fn + fc + fv
+        fj = F[:, None] * g.n + ft
+        M = self.n + len(self.walls)
+        idx = np.concatenate([i, j])
+        force = np.empty((M, 3))
+        torque = np.empty((M, 3))
+        ti = np.cross(g.ci, -fj)
+        tj = np.cross(g.cj, fj)
+        for k in range(3):
+            force[:, k] = np.bincount(idx, np.concatenate([-fj[:, k], fj[:, k]]), minlength=M)
+            torque[:, k] = np.bincount(idx, np.concatenate([ti[:, k], tj[:, k]]), minlength=M)
+        self._account(g, contact, fn, ft, u, fc, fv, fj, is_wall)
+        self.wall_force = force[self.n:]
+        self.last = dict(g=g, contact=contact, fn=fn, ft=ft, fc=fc, fv=fv)
+        # leapfrog, as NewtonIntegrator with damping 0
+        self.vel += (force[:self.n] * self.inv_m[:, None] + self.g_mobile) * dt
+        self.angvel += torque[:self.n] * self.inv_I[:, None] * dt
+        self.pos += self.vel * dt
+        self.walls.advance(dt)
+        self.time += dt
+        self.step_count += 1
+
+    def _account(self, g, contact, fn, ft, u, fc, fv, fj, is_wall):
+        """Work and dissipation of each force term over this step (energy budget)."""
+        dt, mat = self.dt, self.p.material
+        e = self.energy
+        f_dash = np.where(contact, fn - mat.kn * (-g.delta), 0.0)
+        e["D_normal"] += -dt * float(f_dash @ g.vn)
+        E_t = 0.5 * mat.kt * float(np.einsum("ij,ij->", u, u))
+        e["D_tangential"] += -dt * float(np.einsum("ij,ij->", ft, g.vt)) - (E_t - self._E_t_spring)
+        self._E_t_spring = E_t
+        if fc is not None:
+            e["W_capillary"] += dt * float(fc @ g.vn)
+            e["D_lubrication"] += -dt * float(fv @ g.vn)
+        if is_wall.any():
+            wv = self.walls.velocities[g.j[is_wall] - self.n]
+            e["W_walls"] += -dt * float(np.einsum("ij,ij->", fj[is_wall], wv))
+
+    # --------------------------------------------------------------- measures
+    def energies(self):
+        """Kinetic (x, z, total incl. rotation), potential, elastic, dissipated, closing error."""
+        mob = ~self.fixed
+        m, v = self.mass[mob], self.vel[mob]
+        I = 0.4 * m * self.radii[mob] ** 2
+        out = {"E_cx": 0.5 * float(m @ v[:, 0] ** 2), "E_cy": 0.5 * float(m @ v[:, 1] ** 2),
+               "E_cz": 0.5 * float(m @ v[:, 2] ** 2),
+               "E_rot": 0.5 * float(I @ np.einsum("ij,ij->i", self.angvel[mob], self.angvel[mob]))}
+        gdir = np.linalg.norm(self.g)
+        out["E_p"] = float(m @ (self.pos[mob, 2] - self.z_ref)) * gdir if gdir > 0 else 0.0
+        g = self.geometry()
+        c = g.delta < 0
+        out["E_el"] = 0.5 * self.p.material.kn * float(g.delta[c] @ g.delta[c]) + self._E_t_spring
+        out.update(self.energy)
+        total = (out["E_cx"] + out["E_cy"] + out["E_cz"] + out["E_rot"] + out["E_p"] + out["E_el"]
+                 + out["D_normal"] + out["D_tangential"] + out["D_lubrication"]
+                 - out["W_capillary"] - out["W_walls"])
+        if self.E0 is None:
+            self.E0, self.E_p0 = total, out["E_p"]
+        # scale: every energy that moved, so that the error is relative to what happened
+        scale = (out["E_cx"] + out["E_cy"] + out["E_cz"] + out["E_rot"] + out["E_el"]
+                 + abs(out["E_p"] - self.E_p0) + out["D_normal"] + abs(out["D_tangential"])
+                 + out["D_lubrication"] + abs(out["W_capillary"]) + abs(out["W_walls"]))
+        out["budget_residual"] = total - self.E0
+        out["budget_error"] = abs(total - self.E0) / scale if scale > 0 else 0.0
+        return out
+
+    def check_finite(self):
+        """Stop with a clear error when the state is no longer finite."""
+        if not (np.isfinite(self.pos).all() and np.isfinite(self.vel).all()):
+            rep = self.dt_report
+            raise BlowUp(f"non-finite state at step {self.step_count} (t = {self.time:.4e} s): "
+                         f"dt = {self.dt:.3e} s is {self.dt / rep.critical:.2f} x the critical step "
+                         f"of the '{rep.limiting}' term ({rep.critical:.3e} s); reduce dt")
+
+    def run(self, n_steps, every=None, callback=None):
+        for _ in range(int(n_steps)):
+            self.step()
+            if every and self.step_count % every == 0:
+                self.check_finite()
+                if callback is not None:
+                    callback(self)
+        self.check_finite()
