@@ -13,6 +13,17 @@ import math
 
 import numpy as np
 
+def cross(a, b):
+    """Row-wise cross product of (n, 3) arrays; several times faster than np.cross here."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[:, 0] = a1 * b2 - a2 * b1
+    out[:, 1] = a2 * b0 - a0 * b2
+    out[:, 2] = a0 * b1 - a1 * b0
+    return out
+
+
 # --------------------------------------------------------------------------
 # Bridge geometry and derived quantities (SPEC section 3)
 # --------------------------------------------------------------------------
@@ -83,9 +94,9 @@ def rotate_spring(u, n_old, n_new, w_i, w_j, dt):
     the mean spin about the normal), followed by a projection onto the new
     tangent plane, so that u_t stays tangential as SPEC asks.
     """
-    u = u - np.cross(u, np.cross(n_old, n_new))
+    u = u - cross(u, cross(n_old, n_new))
     spin = 0.5 * dt * np.einsum("ij,ij->i", n_new, w_i + w_j)
-    u = u - np.cross(u, spin[:, None] * n_new)
+    u = u - cross(u, spin[:, None] * n_new)
     return u - np.einsum("ij,ij->i", u, n_new)[:, None] * n_new
 
 

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .forces import cross
+
 
 @dataclass
 class Walls:
@@ -215,7 +217,7 @@ def pair_geometry(i, j, pos, vel, angvel, radii, walls: Walls, period_y=None, ne
     vrel = vj - vel[i]
     if need_tangential and angvel is not None:
         wjv = np.where(is_wall[:, None], 0.0, angvel[jp])
-        vrel = vrel + np.cross(wjv, cj) - np.cross(angvel[i], ci)
+        vrel = vrel + cross(wjv, cj) - cross(angvel[i], ci)
     vn = np.einsum("ij,ij->i", vrel, n)
     vt = vrel - vn[:, None] * n
     return PairGeometry(i, j, Ri, Rj, delta, n, branch, ci, cj, vn, vt)

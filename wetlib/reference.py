@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from .bridges import LiquidBridges
-from .forces import normal_contact_force, rotate_spring, tangential_force
+from .forces import cross, normal_contact_force, rotate_spring, tangential_force
 from .neighbours import PairTable, VerletList, Walls, pair_geometry
 from .params import Params
 from .timestep import check_timestep, critical_timesteps, sphere_mass
@@ -25,7 +25,8 @@ class BlowUp(RuntimeError):
 
 class ReferenceEngine:
     def __init__(self, pos, radii, params: Params, walls: Walls = None, fixed=None,
-                 gravity=(0.0, 0.0, -9.81), period_y=None, vel=None, z_ref=0.0):
+                 gravity=(0.0, 0.0, -9.81), period_y=None, vel=None, z_ref=0.0,
+                 track_energy=True):
         self.p = params
         mat, num = params.material, params.numerics
         self.pos = np.array(pos, dtype=float)
@@ -44,6 +45,7 @@ class ReferenceEngine:
         self.g_mobile = np.where(self.fixed[:, None], 0.0, self.g[None, :])
         self.period_y = period_y
         self.z_ref = z_ref
+        self.track_energy = track_energy
         self.dt = num.dt
         self.time = 0.0
         self.step_count = 0
@@ -66,6 +68,7 @@ class ReferenceEngine:
                            W_capillary=0.0, W_walls=0.0)
         self._E_t_spring = 0.0
         self.wall_force = np.zeros((len(self.walls), 3))
+        self.external_force = None    # optional (N, 3) applied force, e.g. a tangential push
         self.last = None
         self._rebuild()
         self.E0 = None
@@ -77,6 +80,11 @@ class ReferenceEngine:
         self.contacts.remap(keys)
         if self.bridges is not None:
             self.bridges.on_rebuild(keys)
+
+    def block_rotations(self):
+        """Freeze every rotation (as YADE's blockedDOFs='XYZ')."""
+        self.inv_I[:] = 0.0
+        self.angvel[:] = 0.0
 
     def geometry(self):
         return pair_geometry(self.verlet.i, self.verlet.j, self.pos, self.vel, self.angvel,
@@ -123,34 +131,49 @@ class ReferenceEngine:
         idx = np.concatenate([i, j])
         force = np.empty((M, 3))
         torque = np.empty((M, 3))
-        ti = np.cross(g.ci, -fj)
-        tj = np.cross(g.cj, fj)
+        ti = cross(g.ci, -fj)
+        tj = cross(g.cj, fj)
         for k in range(3):
             force[:, k] = np.bincount(idx, np.concatenate([-fj[:, k], fj[:, k]]), minlength=M)
             torque[:, k] = np.bincount(idx, np.concatenate([ti[:, k], tj[:, k]]), minlength=M)
-        self._account(g, contact, fn, ft, u, fc, fv, fj, is_wall)
         self.wall_force = force[self.n:]
         self.last = dict(g=g, contact=contact, fn=fn, ft=ft, fc=fc, fv=fv)
         # leapfrog, as NewtonIntegrator with damping 0
+        if self.external_force is not None:
+            force[:self.n] += self.external_force
         self.vel += (force[:self.n] * self.inv_m[:, None] + self.g_mobile) * dt
         self.angvel += torque[:self.n] * self.inv_I[:, None] * dt
         self.pos += self.vel * dt
+        if self.track_energy:
+            self._account(g, jp, is_wall, contact, fn, ft, u, fc, fv, fj)
         self.walls.advance(dt)
         self.time += dt
         self.step_count += 1
 
-    def _account(self, g, contact, fn, ft, u, fc, fv, fj, is_wall):
-        """Work and dissipation of each force term over this step (energy budget)."""
+    def _account(self, g, jp, is_wall, contact, fn, ft, u, fc, fv, fj):
+        """Work and dissipation of each force term over this step (energy budget).
+
+        Powers use the mean of the relative velocities before and after the
+        velocity update: with kinetic energy taken at half steps, as leapfrog
+        stores it, the kinetic-energy change over a step is then matched exactly.
+        """
         dt, mat = self.dt, self.p.material
+        vj = np.where(is_wall[:, None], self.walls.velocities[np.where(is_wall, g.j - self.n, 0)]
+                      if len(self.walls) else 0.0, self.vel[jp])
+        wj = np.where(is_wall[:, None], 0.0, self.angvel[jp])
+        vrel = vj + cross(wj, g.cj) - self.vel[g.i] - cross(self.angvel[g.i], g.ci)
+        vn_new = np.einsum("ij,ij->i", vrel, g.n)
+        vn = 0.5 * (g.vn + vn_new)
+        vt = 0.5 * (g.vt + vrel - vn_new[:, None] * g.n)
         e = self.energy
         f_dash = np.where(contact, fn - mat.kn * (-g.delta), 0.0)
-        e["D_normal"] += -dt * float(f_dash @ g.vn)
+        e["D_normal"] += -dt * float(f_dash @ vn)
         E_t = 0.5 * mat.kt * float(np.einsum("ij,ij->", u, u))
-        e["D_tangential"] += -dt * float(np.einsum("ij,ij->", ft, g.vt)) - (E_t - self._E_t_spring)
+        e["D_tangential"] += -dt * float(np.einsum("ij,ij->", ft, vt)) - (E_t - self._E_t_spring)
         self._E_t_spring = E_t
         if fc is not None:
-            e["W_capillary"] += dt * float(fc @ g.vn)
-            e["D_lubrication"] += -dt * float(fv @ g.vn)
+            e["W_capillary"] += dt * float(fc @ vn)
+            e["D_lubrication"] += -dt * float(fv @ vn)
         if is_wall.any():
             wv = self.walls.velocities[g.j[is_wall] - self.n]
             e["W_walls"] += -dt * float(np.einsum("ij,ij->", fj[is_wall], wv))
