@@ -78,12 +78,15 @@ def pulloff_work(xi, R, lam, d_rupt):
 
 
 def normal_contact_force(delta, vn, kn, gamma_n, clip=True):
-    """f_n = kn (-delta) - gamma_n vn for delta < 0, else 0 (repulsive positive).
+    """f_n = kn (-delta) - gamma_n vn in contact, else 0 (repulsive positive).
 
-    clip=True is YADE's Law2_ScGeom_ViscElPhys_Basic: the dashpot never pulls.
+    Contact is delta <= 0, as in YADE's ViscEl law: at delta = 0 exactly only the
+    dashpot acts (a measure-zero case, but scenes that start with surfaces
+    touching create it). clip=True is YADE's Law2_ScGeom_ViscElPhys_Basic: the
+    dashpot never pulls.
     """
     delta = np.asarray(delta, dtype=float)
-    f = np.where(delta < 0, -kn * delta - gamma_n * np.asarray(vn, dtype=float), 0.0)
+    f = np.where(delta <= 0, -kn * delta - gamma_n * np.asarray(vn, dtype=float), 0.0)
     return np.maximum(f, 0.0) if clip else f
 
 

@@ -188,7 +188,8 @@ class PairGeometry:
 def pair_geometry(i, j, pos, vel, angvel, radii, walls: Walls, period_y=None, need_tangential=True):
     """Gap, normal, branch vectors and contact-point relative velocity of every pair.
 
-    Contact point as in YADE's ScGeom: at R_i + delta/2 from centre i along n.
+    Contact point as in YADE's ScGeom: at R_i + delta/2 from centre i along n
+    between spheres, on the wall plane (R_i + delta) for a wall.
     """
     n_part = len(pos)
     is_wall = j >= n_part
@@ -209,7 +210,8 @@ def pair_geometry(i, j, pos, vel, angvel, radii, walls: Walls, period_y=None, ne
         Rj[is_wall] = np.inf
         vj = vj.copy()
         vj[is_wall] = walls.velocities[w]
-    ci = (Ri + 0.5 * delta)[:, None] * n
+    # contact point: mid-overlap between spheres, on the plane for a wall (both as YADE's ScGeom)
+    ci = (Ri + np.where(is_wall, delta, 0.5 * delta))[:, None] * n
     cj = ci - d
     if is_wall.any():
         cj[is_wall] = 0.0

@@ -69,6 +69,7 @@ class ReferenceEngine:
         self._E_t_spring = 0.0
         self.wall_force = np.zeros((len(self.walls), 3))
         self.external_force = None    # optional (N, 3) applied force, e.g. a tangential push
+        self.body_force = None        # optional callable(engine) -> (N, 3), evaluated every step
         self.last = None
         self._rebuild()
         self.E0 = None
@@ -110,7 +111,7 @@ class ReferenceEngine:
             self._rebuild()
         g = self.geometry()
         i, j = g.i, g.j
-        contact = g.delta < 0
+        contact = g.delta <= 0      # as YADE's law (see normal_contact_force)
         fn = normal_contact_force(g.delta, g.vn, mat.kn, mat.gamma_n, num.clip_normal)
         is_wall = j >= self.n
         jp = np.where(is_wall, 0, j)
@@ -141,6 +142,8 @@ class ReferenceEngine:
         # leapfrog, as NewtonIntegrator with damping 0
         if self.external_force is not None:
             force[:self.n] += self.external_force
+        if self.body_force is not None:
+            force[:self.n] += self.body_force(self)
         self.vel += (force[:self.n] * self.inv_m[:, None] + self.g_mobile) * dt
         self.angvel += torque[:self.n] * self.inv_I[:, None] * dt
         self.pos += self.vel * dt

@@ -1,0 +1,166 @@
+"""Command line: `python3 -m wetlib run|demo|plot|bench ...` (see --help of each).
+
+Every parameter has its unit and default in --help. Bad input stops with one
+line naming the parameter and its allowed range (exit status 2) before any
+simulation starts or any file is written.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from .params import Liquid, Material, Numerics, ParameterError, Params
+from .reference import BlowUp
+from .timestep import UnsafeTimeStep
+
+# (flag, dataclass, field, type, unit, help)
+PARAM_FLAGS = [
+    ("--rho", Material, "rho", float, "kg/m3", "particle density"),
+    ("--mu", Material, "mu", float, "-", "Coulomb friction coefficient"),
+    ("--kn", Material, "kn", float, "N/m", "normal stiffness (pair value)"),
+    ("--kt", Material, "kt", float, "N/m", "tangential stiffness (pair value)"),
+    ("--gamma-n", Material, "gamma_n", float, "N s/m", "normal damping (pair value)"),
+    ("--gamma-t", Material, "gamma_t", float, "N s/m", "tangential damping (pair value)"),
+    ("--gamma-s", Liquid, "gamma_s", float, "N/m", "surface tension (0 with --eta 0: dry)"),
+    ("--theta", Liquid, "theta", float, "rad", "contact angle"),
+    ("--eta", Liquid, "eta", float, "Pa s", "liquid viscosity"),
+    ("--w", Liquid, "w", float, "-", "liquid content V_liquid/V_solid (when --V-b is not given)"),
+    ("--V-b", Liquid, "V_b", float, "m3", "liquid volume per bridge (overrides --w)"),
+    ("--delta0-rel", Liquid, "delta0_rel", float, "-", "roughness length / mean diameter"),
+    ("--lambda-c", Liquid, "lambda_c", float, "-", "prefactor c of the decay length"),
+    ("--dt", Numerics, "dt", float, "s", "time step"),
+    ("--dt-safety", Numerics, "dt_safety", float, "-", "refuse dt above this x critical dt"),
+    ("--bridge-every", Numerics, "bridge_every", int, "steps", "YADE: liquid forces every k steps"),
+    ("--coulomb", Numerics, "coulomb", str, "-", "Coulomb cap on 'trial' (SPEC) or 'elastic' (YADE) force"),
+    ("--skin-rel", Numerics, "skin_rel", float, "-", "Verlet skin / mean diameter"),
+]
+
+SCENE_FLAGS = {
+    "compression": [("--wall-speed", "wall_speed", float, "m/s", 0.05, "top plate speed"),
+                    ("--strain", "strain", float, "-", 0.3, "final strain of the aggregate"),
+                    ("--gravity", "gravity", float, "m/s2", 0.0, "gravity (off: Bond number ~17)")],
+    "impact": [("--speed", "speed", float, "m/s", 1.0, "initial downward speed"),
+               ("--duration", "duration", float, "s", None, "simulated time (default: fall + 2 D/v)")],
+    "column": [("--aspect", "aspect", float, "-", 2.0, "column aspect ratio H0/L0 aimed at"),
+               ("--width-y", "width_y", float, "m", 5e-3, "periodic width along y"),
+               ("--duration", "duration", float, "s", None, "simulated time (default 4 sqrt(H0/g))")],
+}
+DEFAULT_N = {"compression": 150, "impact": 150, "column": 600}
+
+
+def _defaults(cls):
+    return cls()
+
+
+def add_param_flags(ap):
+    g = ap.add_argument_group("physical and numerical parameters (SI units)")
+    for flag, cls, name, typ, unit, text in PARAM_FLAGS:
+        default = getattr(_defaults(cls), name)
+        g.add_argument(flag, dest=f"p_{name}", type=typ, default=None,
+                       help=f"{text} [{unit}] (default {default})")
+    g.add_argument("--allow-unsafe-dt", action="store_true",
+                   help="run even when dt exceeds the safety fraction of the critical step (experts)")
+    g.add_argument("--no-clip-normal", action="store_true",
+                   help="let the normal dashpot pull (default: clipped at 0, as YADE)")
+    g.add_argument("--wet-walls", action="store_true", help="walls form liquid bridges too")
+
+
+def params_from_args(args) -> Params:
+    vals = {Material: {}, Liquid: {}, Numerics: {}}
+    for _, cls, name, _, _, _ in PARAM_FLAGS:
+        v = getattr(args, f"p_{name}")
+        if v is not None:
+            vals[cls][name] = v
+    if args.allow_unsafe_dt:
+        vals[Numerics]["allow_unsafe_dt"] = True
+    if args.no_clip_normal:
+        vals[Numerics]["clip_normal"] = False
+    if args.wet_walls:
+        vals[Liquid]["wet_walls"] = True
+    return Params(Material(**vals[Material]), Liquid(**vals[Liquid]), Numerics(**vals[Numerics]))
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog="python3 -m wetlib", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    run = sub.add_parser("run", help="run one scene on one backend")
+    rsub = run.add_subparsers(dest="scene", required=True)
+    for scene, flags in SCENE_FLAGS.items():
+        sp = rsub.add_parser(scene, help=f"{scene} scene",
+                             formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        sp.add_argument("--backend", choices=["reference", "yade"], default="reference",
+                        help="engine")
+        sp.add_argument("--out", required=True, help="run directory (written atomically)")
+        sp.add_argument("--n", type=int, default=DEFAULT_N[scene], help="number of primary particles")
+        sp.add_argument("--seed", type=int, default=0, help="packing seed")
+        sp.add_argument("--output-dt", type=float, default=None, help="time between output rows [s]")
+        sp.add_argument("--no-plot", action="store_true", help="do not draw the run's figures")
+        sp.add_argument("--quiet", action="store_true", help="no progress lines")
+        g = sp.add_argument_group("scene")
+        for flag, name, typ, unit, default, text in flags:
+            g.add_argument(flag, dest=f"s_{name}", type=typ, default=default, help=f"{text} [{unit}]")
+        add_param_flags(sp)
+    demo = sub.add_parser("demo", help="one small run of each scene, with pictures")
+    demo.add_argument("--out", default="results/demo")
+    demo.add_argument("--backend", choices=["reference", "yade"], default="reference")
+    plot = sub.add_parser("plot", help="draw the figures of a run directory")
+    plot.add_argument("run_dir")
+    bench = sub.add_parser("bench", help="throughput of both backends, side by side")
+    bench.add_argument("--out", default="results/bench")
+    bench.add_argument("--repeats", type=int, default=3)
+    bench.add_argument("--n", type=int, default=1000)
+    bench.add_argument("--steps", type=int, default=1000)
+    return ap
+
+
+def scene_from_args(args):
+    from . import scenes
+    params = params_from_args(args)
+    kw = {name: getattr(args, f"s_{name}") for _, name, *_ in SCENE_FLAGS[args.scene]}
+    if args.output_dt is not None:
+        kw["output_dt"] = args.output_dt
+    if args.n is None or args.n < 2:
+        raise ParameterError(f"n = {args.n!r} is outside the allowed range [2, inf)")
+    return scenes.SCENES[args.scene](params, n=args.n, seed=args.seed, **kw)
+
+
+def cmd_run(args):
+    from .runner import run_scene
+    spec = scene_from_args(args)
+    summary = run_scene(spec, args.backend, args.out, progress=not args.quiet)
+    if not args.no_plot:
+        from .plots import plot_run
+        plot_run(args.out)
+    print(f"{spec.name}/{args.backend}: {args.out}  " + ", ".join(
+        f"{k} = {v:.4g}" for k, v in summary.items() if isinstance(v, float)))
+    return 0
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        if args.cmd == "run":
+            return cmd_run(args)
+        if args.cmd == "demo":
+            from .demo import demo
+            return demo(args.out, args.backend)
+        if args.cmd == "plot":
+            from .plots import plot_run
+            plot_run(args.run_dir)
+            return 0
+        if args.cmd == "bench":
+            from .bench import bench
+            return bench(args.out, n=args.n, steps=args.steps, repeats=args.repeats)
+    except (ParameterError, UnsafeTimeStep) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except BlowUp as exc:
+        print(f"error: simulation diverged: {exc}", file=sys.stderr)
+        return 3
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""Measures of SPEC section 6: stress tensor and its parts, energies, bridges, fragments."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .packing import hull_volume
+
+PARTS = ("contact", "capillary", "viscous")
+
+
+def stress_tensor(inter, volume):
+    """sigma = (1/V) sum_c f^c (x) l^c per part and in total (compression positive).
+
+    f: force on j, l: branch vector from i to j (to the contact point for a wall).
+    """
+    out = {}
+    total = np.zeros((3, 3))
+    for part in PARTS:
+        f = inter.get("f_" + part)
+        s = np.zeros((3, 3)) if f is None else np.einsum("ki,kj->ij", f, inter["branch"]) / volume
+        out[part] = s
+        total = total + s
+    out["total"] = total
+    return out
+
+
+def aggregate_volume(pos, radii, fixed):
+    mob = ~fixed
+    return hull_volume(pos[mob], radii[mob])
+
+
+def kinetic_potential(pos, vel, radii, fixed, rho, g_norm, z_ref):
+    mob = ~fixed
+    m = rho * 4.0 / 3.0 * np.pi * radii[mob] ** 3
+    v = vel[mob]
+    return {"E_cx": 0.5 * float(m @ v[:, 0] ** 2), "E_cz": 0.5 * float(m @ v[:, 2] ** 2),
+            "E_k": 0.5 * float(m @ np.einsum("ij,ij->i", v, v)),
+            "E_p": float(m @ (pos[mob, 2] - z_ref)) * g_norm}
+
+
+def counts(inter, n_particles, n_bridges):
+    """Contacts (particle-particle and with walls) and live bridges."""
+    if inter is None:
+        return {"n_contacts": 0, "n_wall_contacts": 0, "n_bridges": n_bridges}
+    pp = inter["j"] < n_particles
+    c = inter["contact"] & (np.linalg.norm(inter["f_contact"], axis=1) > 0)
+    out = {"n_contacts": int(np.sum(c & pp)), "n_wall_contacts": int(np.sum(c & ~pp))}
+    out["n_bridges"] = n_bridges
+    return out
+
+
+def fragments(inter, n_particles, fixed):
+    """Connected components of the bridge graph among mobile grains: count and largest share."""
+    mob = np.nonzero(~fixed)[0]
+    if inter is None or "bridge" not in inter:
+        return {"n_fragments": int(len(mob)), "largest_fragment": 1.0 / max(len(mob), 1)}
+    b = inter["bridge"] & (inter["j"] < n_particles)
+    i, j = inter["i"][b], inter["j"][b]
+    g = coo_matrix((np.ones(len(i)), (i, j)), shape=(n_particles, n_particles))
+    _, lab = connected_components(g, directed=False)
+    sizes = np.bincount(lab[mob])
+    sizes = sizes[sizes > 0]
+    return {"n_fragments": int(len(sizes)), "largest_fragment": float(sizes.max() / len(mob))}
+
+
+def column_shape(pos, radii, fixed, L0):
+    """Runout (front position minus L0, over L0) and final height, from the mobile grains.
+
+    The front is the 99th percentile of x + R, so that one grain bouncing ahead
+    does not set the runout.
+    """
+    mob = ~fixed
+    x = pos[mob, 0] + radii[mob]
+    front = float(np.percentile(x, 99))
+    return {"front": front, "runout": (front - L0) / L0, "height": float(np.max(pos[mob, 2] + radii[mob]))}

@@ -1,0 +1,221 @@
+"""Packings: a dense spherical aggregate and a column in a box, reproducible and cached.
+
+Both are made by the reference engine, dry and frictionless (so grains slide into a
+dense random packing), with a strong normal dashpot and a drag that removes kinetic
+energy; the result is then handed to either backend:
+- aggregate: random loose cloud in a sphere, pulled to its centre by a uniform
+  central acceleration, until at rest (compaction towards the centre; a free surface
+  that is rounded by construction, so no carving is needed);
+- column: random loose cloud in a box, periodic along y, deposited by gravity
+  on a rough bed of fixed spheres between a back and a front wall.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from .neighbours import Walls
+from .params import Liquid, Material, Numerics, ParameterError, Params
+from .reference import ReferenceEngine
+from .timestep import critical_timesteps, sphere_mass
+
+CACHE_DIR = os.environ.get("WETLIB_CACHE", os.path.join(os.path.dirname(os.path.dirname(
+    os.path.abspath(__file__))), "cache"))
+
+
+def polydisperse_radii(n, d_min, d_max, rng):
+    return 0.5 * rng.uniform(d_min, d_max, n)
+
+
+def loose_cloud(radii, inside, lo, hi, rng, phi=0.2):
+    """Non-overlapping loose cloud: a jittered cubic lattice, the points kept by inside(x)
+    in order of `inside`'s score (lower first), one grain per point."""
+    d_max = 2 * float(radii.max())
+    a = max(1.05 * d_max, 2 * float(radii.mean()) * (math.pi / 6 / phi) ** (1 / 3))
+    axes = [np.arange(l + 0.5 * a, h, a) for l, h in zip(lo, hi)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    pts += rng.uniform(-0.5, 0.5, pts.shape) * (a - d_max)
+    ok, score = inside(pts)
+    pts, score = pts[ok], score[ok]
+    if len(pts) < len(radii):
+        raise RuntimeError("loose cloud: region too small for the grains")
+    return pts[np.argsort(score, kind="stable")[:len(radii)]]
+
+
+def hull_volume(pos, radii, n_dirs=26):
+    """Volume of the convex hull of the spheres (each sampled by 26 surface points)."""
+    dirs = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
+                     if (a, b, c) != (0, 0, 0)], dtype=float)
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    pts = (pos[:, None, :] + radii[:, None, None] * dirs[None]).reshape(-1, 3)
+    return ConvexHull(pts).volume
+
+
+def solid_volume(radii):
+    return float(np.sum(4.0 / 3.0 * math.pi * np.asarray(radii) ** 3))
+
+
+def _prep_params(radii, has_walls, gamma_n):
+    mat = Material(mu=0.0, kt=0.0, gamma_t=0.0, gamma_n=gamma_n)
+    liq = Liquid(gamma_s=0.0, eta=0.0)
+    rep = critical_timesteps(radii, mat, liq, Numerics(), 1e-6, has_walls)
+    return Params(mat, liq, Numerics(dt=0.5 * rep.critical, skin_rel=0.3))
+
+
+def _relax(engine, drag_time, max_steps, tol_speed):
+    """Run with a velocity drag until the fastest grain is slower than tol_speed."""
+    m = engine.mass[:, None]
+    prior = engine.body_force
+    def drag(e):
+        f = -m * e.vel / drag_time
+        return f + (prior(e) if prior is not None else 0.0)
+    engine.body_force = drag
+    done = 0
+    while done < max_steps:
+        engine.check_finite()
+        engine.run(500)
+        done += 500
+        if np.max(np.linalg.norm(engine.vel, axis=1)) < tol_speed:
+            break
+    engine.body_force = prior
+    return done
+
+
+@dataclass
+class AggregateSpec:
+    n: int = 150
+    d_min: float = 0.8e-3
+    d_max: float = 1.2e-3
+    seed: int = 0
+    rho: float = 2600.0
+    kn: float = 1e6
+
+    def validate(self):
+        if not isinstance(self.n, int) or self.n < 2:
+            raise ParameterError(f"n_particles = {self.n!r} is outside the allowed range [2, inf)")
+        if not (0 < self.d_min <= self.d_max):
+            raise ParameterError(f"d_min, d_max = {self.d_min!r}, {self.d_max!r}: need 0 < d_min <= d_max")
+
+
+@dataclass
+class ColumnSpec:
+    n: int = 600
+    d_min: float = 0.8e-3
+    d_max: float = 1.2e-3
+    aspect: float = 2.0       # H0 / L0 aimed at (the real H0 is measured after deposition)
+    width_y: float = 5e-3     # periodic length along y
+    seed: int = 0
+    rho: float = 2600.0
+    kn: float = 1e6
+
+    def validate(self):
+        if not isinstance(self.n, int) or self.n < 10:
+            raise ParameterError(f"n_particles = {self.n!r} is outside the allowed range [10, inf)")
+        if not self.aspect > 0:
+            raise ParameterError(f"aspect = {self.aspect!r} is outside the allowed range (0, inf)")
+        if not self.width_y >= 2 * self.d_max:
+            raise ParameterError(f"width_y = {self.width_y!r} is outside the allowed range [2 d_max, inf)")
+
+
+def _cached(kind, spec, build):
+    """Build once per spec; cache as .npz (atomic write) keyed by the spec's hash."""
+    key = hashlib.sha1(json.dumps([kind, asdict(spec)], sort_keys=True).encode()).hexdigest()[:12]
+    path = os.path.join(CACHE_DIR, f"{kind}_{key}.npz")
+    if os.path.exists(path):
+        with np.load(path) as z:
+            return {k: z[k] for k in z.files}
+    data = build(spec)
+    os.makedirs(CACHE_DIR, exist_ok=True)
+    tmp = path + f".{os.getpid()}.tmp.npz"
+    np.savez(tmp, **data)
+    os.replace(tmp, path)
+    return data
+
+
+def aggregate(spec: AggregateSpec):
+    """Dense polydisperse spherical aggregate at rest, centred at the origin."""
+    spec.validate()
+    return _cached("aggregate", spec, _build_aggregate)
+
+
+def _build_aggregate(spec: AggregateSpec):
+    rng = np.random.default_rng(spec.seed)
+    radii = polydisperse_radii(spec.n, spec.d_min, spec.d_max, rng)
+    R0 = 2.0 * (solid_volume(radii) / 0.2 * 3 / (4 * math.pi)) ** (1 / 3)
+    r_of = lambda x: (np.linalg.norm(x, axis=1) < R0, np.linalg.norm(x, axis=1))
+    pos = loose_cloud(radii, r_of, [-R0] * 3, [R0] * 3, rng)
+    R0 = float(np.max(np.linalg.norm(pos, axis=1)))
+    m = float(sphere_mass(radii.mean(), spec.rho))
+    p = _prep_params(radii, False, gamma_n=0.8 * 2 * math.sqrt(0.5 * m * spec.kn))
+    e = ReferenceEngine(pos, radii, p, gravity=(0, 0, 0), track_energy=False)
+    mass = e.mass[:, None]
+    g0 = [2000.0]   # central acceleration, m/s2: fast collapse first, then gentle hold
+    def central(eng):
+        x = eng.pos - eng.pos.mean(axis=0)
+        r = np.linalg.norm(x, axis=1)[:, None]
+        return -mass * g0[0] * x / np.maximum(r, 1e-12)
+    e.body_force = central
+    t_fall = math.sqrt(2 * R0 / g0[0])
+    _relax(e, drag_time=0.5 * t_fall, max_steps=int(6 * t_fall / e.dt), tol_speed=5e-3)
+    # hold at 20 m/s2: overlaps ~ rho g0 R0 d^2 / kn ~ 1e-9 m; grains stay in contact so that
+    # wetting finds the contact network (a free packing relaxes to gaps of ~1e-9 m and no contacts)
+    g0[0] = 20.0
+    _relax(e, drag_time=2e-4, max_steps=20000, tol_speed=2e-4)
+    pos = e.pos - e.pos.mean(axis=0)
+    g = e.geometry()
+    n_contacts = int(np.sum(g.delta < 0))
+    phi = solid_volume(radii) / hull_volume(pos, radii)
+    return {"pos": pos, "radii": radii, "solid_fraction": np.array(phi),
+            "coordination": np.array(2.0 * n_contacts / spec.n)}
+
+
+def column(spec: ColumnSpec):
+    """Column deposited in a box [0, L0] x [0, width_y) on a rough bed of fixed spheres."""
+    spec.validate()
+    return _cached("column", spec, _build_column)
+
+
+def rough_bed(length, width_y, d, x0=0.0):
+    """Fixed spheres of diameter d on a square lattice, tops at z = 0."""
+    nx = int(math.ceil(length / d)) + 1
+    ny = max(1, int(round(width_y / d)))
+    dy = width_y / ny
+    xs, ys = np.meshgrid(x0 + d * np.arange(nx), dy * (np.arange(ny) + 0.5), indexing="ij")
+    pos = np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, -0.5 * d)])
+    return pos, np.full(len(pos), 0.5 * d)
+
+
+def _build_column(spec: ColumnSpec):
+    rng = np.random.default_rng(spec.seed)
+    radii = polydisperse_radii(spec.n, spec.d_min, spec.d_max, rng)
+    d_mean = float(2 * radii.mean())
+    # footprint L0 x width_y and dense height H0 = aspect L0 at solid fraction ~0.6
+    L0 = (solid_volume(radii) / (0.6 * spec.aspect * spec.width_y)) ** 0.5
+    H_loose = spec.aspect * L0 * 0.6 / 0.2
+    in_box = lambda x: (np.ones(len(x), bool), x[:, 2] + 1e-3 * x[:, 0])
+    pos = loose_cloud(radii, in_box, [0, 0, d_mean], [L0, spec.width_y, 10 * H_loose], rng)
+    bed_pos, bed_r = rough_bed(L0, spec.width_y, d_mean, x0=0.0)
+    allpos = np.vstack([pos, bed_pos])
+    allr = np.concatenate([radii, bed_r])
+    fixed = np.concatenate([np.zeros(spec.n, bool), np.ones(len(bed_r), bool)])
+    walls = Walls.from_list([((0, 0, 0), (1, 0, 0), (0, 0, 0)), ((L0, 0, 0), (-1, 0, 0), (0, 0, 0))])
+    m = float(sphere_mass(radii.mean(), spec.rho))
+    p = _prep_params(radii, True, gamma_n=0.8 * 2 * math.sqrt(0.5 * m * spec.kn))
+    e = ReferenceEngine(allpos, allr, p, walls=walls, fixed=fixed, period_y=spec.width_y,
+                        track_energy=False)
+    t_fall = math.sqrt(2 * H_loose / 9.81)
+    _relax(e, drag_time=0.3 * t_fall, max_steps=int(8 * t_fall / e.dt), tol_speed=2e-3)
+    _relax(e, drag_time=1e-3, max_steps=20000, tol_speed=2e-4)
+    pos = e.pos[:spec.n].copy()
+    pos[:, 1] = np.mod(pos[:, 1], spec.width_y)
+    H0 = float(np.max(pos[:, 2] + radii))
+    phi = solid_volume(radii) / (L0 * spec.width_y * H0)
+    return {"pos": pos, "radii": radii, "bed_pos": bed_pos, "bed_radii": bed_r,
+            "L0": np.array(L0), "H0": np.array(H0), "width_y": np.array(spec.width_y),
+            "solid_fraction": np.array(phi)}

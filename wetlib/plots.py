@@ -1,0 +1,108 @@
+"""Figures from a run directory (matplotlib, Agg): one idea per figure, units on every axis."""
+from __future__ import annotations
+
+import json
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+
+
+def _save(fig, path):
+    tmp = path + ".tmp.png"
+    fig.savefig(tmp, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def _label(meta):
+    liq = meta["params"]["liquid"]
+    return f"gamma_s = {liq['gamma_s']:g} N/m, eta = {liq['eta']:g} Pa s ({meta['backend']})"
+
+
+def plot_run(run_dir):
+    meta = json.load(open(os.path.join(run_dir, "params.json")))
+    ts = pd.read_csv(os.path.join(run_dir, "timeseries.csv"))
+    snaps = np.load(os.path.join(run_dir, "snapshots.npz"))
+    scene = meta["scene"]
+    if scene in ("compression", "impact"):
+        fig, ax = plt.subplots(figsize=(6, 4))
+        t_ms = ts["time"] * 1e3
+        ax.plot(t_ms, ts["sigma_zz"], "k-", label="total")
+        for part, style in (("contact", "--"), ("capillary", ":"), ("viscous", "-.")):
+            col = f"sigma_zz_{part}"
+            if col in ts and np.any(ts[col] != 0):
+                ax.plot(t_ms, ts[col], style, label=part)
+        ax.set_xlabel("time (ms)")
+        ax.set_ylabel("mean vertical stress sigma_zz (Pa)")
+        ax.set_title(f"{scene}: {_label(meta)}", fontsize=9)
+        ax.legend()
+        _save(fig, os.path.join(run_dir, "stress.png"))
+        force_chains(run_dir, meta, snaps)
+    if scene == "column":
+        fig, ax = plt.subplots(figsize=(6, 4))
+        Ep0 = ts["E_p"].iloc[0]
+        ax.plot(ts["time"], ts["E_cx"] / Ep0, label="E_cx / E_p0 (horizontal)")
+        ax.plot(ts["time"], ts["E_cz"] / Ep0, label="E_cz / E_p0 (vertical)")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("kinetic energy / initial potential energy (-)")
+        ax.set_title(f"column collapse: {_label(meta)}", fontsize=9)
+        ax.legend()
+        _save(fig, os.path.join(run_dir, "energy.png"))
+        column_snapshots(run_dir, meta, snaps)
+
+
+def force_chains(run_dir, meta, snaps):
+    """Normal-force network projected on the x-z plane; line width by force magnitude."""
+    keys = sorted(k for k in snaps.files if k.startswith("pair_fn_"))
+    if len(keys) < 2:
+        return
+    tag = keys[1][len("pair_fn_"):]             # first snapshot after loading starts
+    pos, fn = snaps[f"pos_{tag}"], snaps[f"pair_fn_{tag}"]
+    i, j = snaps[f"pair_i_{tag}"], snaps[f"pair_j_{tag}"]
+    radii = snaps["radii"]
+    keep = (j < len(pos)) & (fn > 0)
+    i, j, fn = i[keep], j[keep], fn[keep]
+    fig, ax = plt.subplots(figsize=(5, 5))
+    for x, z, r in zip(pos[:, 0], pos[:, 2], radii):
+        ax.add_patch(plt.Circle((x * 1e3, z * 1e3), r * 1e3, fill=False, lw=0.3, color="0.7"))
+    if len(fn):
+        segs = np.stack([pos[i][:, [0, 2]], pos[j][:, [0, 2]]], axis=1) * 1e3
+        lw = 0.3 + 4.0 * fn / fn.max()
+        ax.add_collection(LineCollection(segs, linewidths=lw, colors="firebrick"))
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("z (mm)")
+    t = float(snaps[f"time_{tag}"]) * 1e3
+    ax.set_title(f"normal-force chains at t = {t:.3g} ms\n(line width by force, max "
+                 f"{fn.max() if len(fn) else 0:.2g} N)", fontsize=9)
+    _save(fig, os.path.join(run_dir, "force_chains.png"))
+
+
+def column_snapshots(run_dir, meta, snaps):
+    """Side view of the collapse at several times, grains coloured by speed."""
+    tags = sorted(k[len("pos_"):] for k in snaps.files if k.startswith("pos_"))
+    fixed = snaps["fixed"]
+    radii = snaps["radii"]
+    vmax = max(float(np.max(np.linalg.norm(snaps[f"vel_{t}"][~fixed], axis=1))) for t in tags) or 1.0
+    fig, axes = plt.subplots(len(tags), 1, figsize=(7, 1.4 * len(tags)), sharex=True)
+    for ax, t in zip(np.atleast_1d(axes), tags):
+        pos, vel = snaps[f"pos_{t}"], snaps[f"vel_{t}"]
+        sp = np.linalg.norm(vel, axis=1)
+        ax.scatter(pos[fixed, 0] * 1e3, pos[fixed, 2] * 1e3, s=2, c="0.6")
+        sc = ax.scatter(pos[~fixed, 0] * 1e3, pos[~fixed, 2] * 1e3, s=(radii[~fixed] * 1e3 * 4) ** 2,
+                        c=sp[~fixed], cmap="viridis", vmin=0, vmax=vmax)
+        ax.set_aspect("equal")
+        ax.set_ylabel("z (mm)")
+        ax.text(0.99, 0.8, f"t = {float(snaps[f'time_{t}']) * 1e3:.0f} ms", transform=ax.transAxes,
+                ha="right", fontsize=8)
+    np.atleast_1d(axes)[-1].set_xlabel("x (mm)")
+    fig.colorbar(sc, ax=axes, label="speed (m/s)", shrink=0.8)
+    fig.suptitle(f"column collapse, {_label(meta)}", fontsize=9)
+    _save(fig, os.path.join(run_dir, "snapshots.png"))

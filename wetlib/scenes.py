@@ -1,0 +1,156 @@
+"""The paper's three scenes as data: what bodies, walls and loads each one has.
+
+A scene is a `SceneSpec`, built by one short function per scene from a packing
+and the parameters; both backends run a SceneSpec. A scene holds only what
+its parameters need: a dry scene has no liquid, compression no gravity by
+default, impact one plane, the column after release only its back wall and bed.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import packing
+from .params import ParameterError, Params
+
+
+@dataclass
+class WallSpec:
+    point: tuple
+    normal: tuple       # unit, axis-aligned (YADE's Wall), pointing into the domain
+    velocity: tuple = (0.0, 0.0, 0.0)
+    name: str = "wall"
+
+
+@dataclass
+class SceneSpec:
+    name: str
+    pos: np.ndarray
+    radii: np.ndarray
+    params: Params
+    duration: float                     # simulated time, s
+    output_dt: float                    # time between output rows, s
+    fixed: np.ndarray = None            # fixed spheres (rough bed)
+    vel: np.ndarray = None
+    walls: list = field(default_factory=list)
+    gravity: tuple = (0.0, 0.0, 0.0)
+    period_y: float = None
+    z_ref: float = 0.0                  # potential energy datum (the bed's top)
+    stress_volume: str = "hull"         # V of eq. 5: convex hull of the mobile grains
+    info: dict = field(default_factory=dict)   # scene-level derived numbers for params.json
+
+    def __post_init__(self):
+        n = len(self.pos)
+        if self.fixed is None:
+            self.fixed = np.zeros(n, dtype=bool)
+        if self.vel is None:
+            self.vel = np.zeros((n, 3))
+
+    @property
+    def n_mobile(self) -> int:
+        return int((~self.fixed).sum())
+
+    @property
+    def wet(self) -> bool:
+        return not self.params.liquid.is_dry
+
+
+def _positive(name, value):
+    if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
+        raise ParameterError(f"{name} = {value!r} is outside the allowed range (0, inf)")
+
+
+def aggregate_packing(n, seed, params: Params):
+    return packing.aggregate(packing.AggregateSpec(n=n, seed=seed, rho=params.material.rho,
+                                                   kn=params.material.kn))
+
+
+def compression(params: Params, n=150, seed=0, wall_speed=0.2, strain=0.3, gravity=0.0,
+                output_dt=2e-5):
+    """Diametrical compression (paper 3.1.1): bottom plate fixed, top plate moving down."""
+    _positive("wall_speed", wall_speed)
+    if not 0 < strain < 0.9:
+        raise ParameterError(f"strain = {strain!r} is outside the allowed range (0, 0.9)")
+    pk = aggregate_packing(n, seed, params)
+    pos, radii = pk["pos"], pk["radii"]
+    z_lo = float(np.min(pos[:, 2] - radii))
+    z_hi = float(np.max(pos[:, 2] + radii))
+    D = z_hi - z_lo
+    # plates start touching the lowest and highest grain surfaces
+    walls = [WallSpec((0, 0, z_lo), (0, 0, 1), name="bottom"),
+             WallSpec((0, 0, z_hi), (0, 0, -1), (0, 0, -wall_speed), name="top")]
+    info = _aggregate_info(pk, params, D)
+    info["strain_rate"] = wall_speed / D
+    # inertial number I = eps_dot d sqrt(rho / sigma), sigma the Rumpf strength scale
+    sig = info["rumpf_stress"]
+    info["inertial_number"] = (wall_speed / D * 2 * float(radii.mean())
+                               * math.sqrt(params.material.rho / sig)) if sig > 0 else math.inf
+    return SceneSpec("compression", pos, radii, params, duration=strain * D / wall_speed,
+                     output_dt=output_dt, walls=walls, gravity=(0, 0, -gravity), z_ref=z_lo,
+                     info=info)
+
+
+def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e-5):
+    """Vertical impact (paper 3.1.2): lowest point at half the radius above a rigid plane."""
+    _positive("impact_speed", speed)
+    pk = aggregate_packing(n, seed, params)
+    pos, radii = pk["pos"].copy(), pk["radii"]
+    z_lo = float(np.min(pos[:, 2] - radii))
+    D = float(np.max(pos[:, 2] + radii)) - z_lo
+    pos[:, 2] += 0.25 * D - z_lo            # lowest point at R_agg / 2 above z = 0
+    vel = np.zeros_like(pos)
+    vel[:, 2] = -speed
+    # fall of R/2 plus a squash over ~R/2 at the impact speed, then as long again
+    t_hit = (math.sqrt(speed ** 2 + 2 * 9.81 * 0.25 * D) - speed) / 9.81
+    if duration is None:
+        duration = t_hit + 2.0 * D / speed
+    else:
+        _positive("duration", duration)
+    info = _aggregate_info(pk, params, D)
+    info["time_to_impact"] = t_hit
+    return SceneSpec("impact", pos, radii, params, duration=duration, output_dt=output_dt,
+                     vel=vel, walls=[WallSpec((0, 0, 0), (0, 0, 1), name="ground")],
+                     gravity=(0, 0, -9.81), z_ref=0.0, info=info)
+
+
+def column(params: Params, n=600, seed=0, aspect=2.0, width_y=5e-3, duration=None,
+           output_dt=2e-4):
+    """Column collapse (paper 3.2): release of a column on a rough bed, periodic along y."""
+    pk = packing.column(packing.ColumnSpec(n=n, seed=seed, aspect=aspect, width_y=width_y,
+                                           rho=params.material.rho, kn=params.material.kn))
+    H0, L0 = float(pk["H0"]), float(pk["L0"])
+    if duration is None:
+        duration = 4.0 * math.sqrt(H0 / 9.81)     # ~ collapse and arrest (Lube et al.)
+    else:
+        _positive("duration", duration)
+    # the bed must cover the runout: extend it well beyond the column (dry runout ~ 1.2 a L0
+    # to a^(2/3) L0, longer when the material is wet-lubricated but not cohesive)
+    bed_len = L0 * (1.0 + 3.0 * max(1.0, aspect))
+    d_bed = 2 * float(np.mean(pk["bed_radii"]))
+    bed_pos, bed_r = packing.rough_bed(bed_len, width_y, d_bed)
+    pos = np.vstack([pk["pos"], bed_pos])
+    radii = np.concatenate([pk["radii"], bed_r])
+    fixed = np.concatenate([np.zeros(len(pk["radii"]), bool), np.ones(len(bed_r), bool)])
+    info = {"L0": L0, "H0": H0, "aspect_ratio": H0 / L0, "width_y": width_y,
+            "bed_length": bed_len, "solid_fraction": float(pk["solid_fraction"]),
+            "n_bed": int(len(bed_r))}
+    # no front wall: the column is released at t = 0
+    return SceneSpec("column", pos, radii, params, duration=duration, output_dt=output_dt,
+                     fixed=fixed, walls=[WallSpec((0, 0, 0), (1, 0, 0), name="back")],
+                     gravity=(0, 0, -9.81), period_y=width_y, z_ref=0.0,
+                     stress_volume="none", info=info)
+
+
+def _aggregate_info(pk, params: Params, D):
+    """Solid fraction, coordination and Rumpf's strength estimate of the aggregate."""
+    phi = float(pk["solid_fraction"])
+    Z = float(pk["coordination"])
+    d = 2 * float(np.mean(pk["radii"]))
+    F_max = params.liquid.xi * d / 2
+    return {"diameter": D, "solid_fraction": phi, "coordination": Z,
+            "rumpf_stress": phi * Z * F_max / (math.pi * d ** 2), "n_primary": int(len(pk["radii"]))}
+
+
+SCENES = {"compression": compression, "impact": impact, "column": column}

@@ -1,0 +1,331 @@
+"""YADE backend: YADE's C++ contact law and integrator, our liquid bridges in Python.
+
+The scene is built through YADE's Python API. Contacts: ViscElMat +
+Law2_ScGeom_ViscElPhys_Basic. Liquid bridges: `LiquidEngine`, a PyRunner placed
+after InteractionLoop and before NewtonIntegrator, that gathers positions (and
+velocities when eta > 0) in bulk, runs wetlib's bridge life cycle and force law,
+and applies the normal forces through O.forces. A dry scene has no PyRunner.
+
+Multi-rate: with numerics.bridge_every = k > 1 the bridge forces are recomputed
+every k steps and held in between with O.forces.setPermF; k = 1 is exact.
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+
+from .bridges import LiquidBridges
+from .neighbours import VerletList, pair_geometry
+from .backends import walls_of
+from .scenes import SceneSpec
+from .timestep import check_timestep, critical_timesteps
+from .yade_env import import_yade
+
+yade = import_yade()
+from yade import O, Vector3, utils  # noqa: E402
+from yade import wrapper as yw  # noqa: E402
+
+
+def yade_material(params):
+    """ViscElMat whose *pair* values are those of Table 1.
+
+    YADE combines two materials in series, a1 a2 / (a1 + a2): two equal
+    materials give half the material value, so each material gets twice the
+    pair value (SPEC section 2, measured, against YADE's own docstring).
+    """
+    m = params.material
+    return yw.ViscElMat(kn=2 * m.kn, ks=2 * m.kt, cn=2 * m.gamma_n, cs=2 * m.gamma_t,
+                        frictionAngle=math.atan(m.mu), density=m.rho)
+
+
+_AXIS = {(1, 0, 0): (0, 1), (-1, 0, 0): (0, -1), (0, 1, 0): (1, 1), (0, -1, 0): (1, -1),
+         (0, 0, 1): (2, 1), (0, 0, -1): (2, -1)}
+
+
+def _gather(vecs, n):
+    """(n, 3) array from a list of YADE Vector3 (indexing, not per-vector np.array)."""
+    return np.fromiter((c for p in vecs for c in (p[0], p[1], p[2])), float, 3 * n).reshape(n, 3)
+
+
+class LiquidEngine:
+    """Python-side liquid-bridge force engine (see module docstring)."""
+
+    def __init__(self, spec: SceneSpec, states, delta0):
+        self.spec = spec
+        self.n = len(spec.pos)
+        self.states = states
+        self.radii = np.asarray(spec.radii, dtype=float)
+        self.fixed = spec.fixed
+        self.walls = walls_of(spec)
+        self.walls0 = self.walls.points.copy()
+        self.every = int(spec.params.numerics.bridge_every)
+        self.need_vel = spec.params.liquid.eta > 0
+        self.bridges = LiquidBridges(spec.params.liquid, delta0, self.n)
+        d_mean = 2 * float(self.radii[~self.fixed].mean())
+        fixed = self.fixed
+        n = self.n
+        reach = self.bridges.d_rupt_max() if self.bridges.V_b0 is not None else 0.0
+        self.verlet = VerletList(self.radii, reach, spec.params.numerics.skin_rel * d_mean,
+                                 spec.period_y,
+                                 pair_filter=lambda i, j: ~(fixed[i] & fixed[np.minimum(j, n - 1)] & (j < n)))
+        self.held = np.zeros(0, dtype=np.int64)   # bodies holding a permanent bridge force
+        self.last = None
+        self.calls = 0
+
+    def _geometry(self):
+        pos = _gather([s.pos for s in self.states], self.n)
+        vel = _gather([s.vel for s in self.states], self.n) if self.need_vel else np.zeros_like(pos)
+        self.walls.points = self.walls0 + self.walls.velocities * O.time
+        if self.verlet.update(pos, self.walls):
+            self.bridges.on_rebuild(self.verlet.keys(self.n, len(self.walls)))
+        return pair_geometry(self.verlet.i, self.verlet.j, pos, vel, None, self.radii,
+                             self.walls, self.spec.period_y, need_tangential=False)
+
+    def wet(self, V_solid):
+        g = self._geometry()
+        self.bridges.wet(g, V_solid)
+        self.verlet.reach = max(self.verlet.reach, self.bridges.d_rupt_max())
+        self.verlet.ref_pos = None          # force a rebuild with the bridge reach
+
+    def __call__(self):
+        if O.iter % self.every:
+            return
+        self.calls += 1
+        g = self._geometry()
+        fc, fv = self.bridges.forces(g)
+        F = fc + fv
+        fj = F[:, None] * g.n
+        M = self.n + len(self.walls)
+        idx = np.concatenate([g.i, g.j])
+        tot = np.empty((M, 3))
+        for k in range(3):
+            tot[:, k] = np.bincount(idx, np.concatenate([-fj[:, k], fj[:, k]]), minlength=M)
+        self.last = dict(g=g, fc=fc, fv=fv, alive=self.bridges.table["alive"].copy())
+        self.wall_force = tot[self.n:]
+        body = np.nonzero(np.any(tot[:self.n] != 0.0, axis=1))[0]
+        if self.every == 1:
+            addF = O.forces.addF
+            for b, f in zip(body.tolist(), tot[body].tolist()):
+                addF(b, f)
+        else:
+            setP = O.forces.setPermF
+            stale = np.setdiff1d(self.held, body, assume_unique=True)
+            for b in stale.tolist():
+                setP(b, Vector3(0, 0, 0))
+            for b, f in zip(body.tolist(), tot[body].tolist()):
+                setP(b, Vector3(f[0], f[1], f[2]))
+            self.held = body
+
+
+class YadeBackend:
+    name = "yade"
+
+    def __init__(self, spec: SceneSpec):
+        self.spec = spec
+        p = spec.params
+        O.reset()
+        n = len(spec.pos)
+        self.n = n
+        mobile = ~spec.fixed
+        d_mean = 2 * float(np.mean(spec.radii[mobile]))
+        self.delta0 = p.liquid.delta0_rel * d_mean
+        self.dt_report = check_timestep(
+            critical_timesteps(spec.radii[mobile], p.material, p.liquid, p.numerics, self.delta0,
+                               has_walls=bool(spec.walls) or bool(spec.fixed.any())),
+            allow_unsafe=p.numerics.allow_unsafe_dt)
+        mat = O.materials.append(yade_material(p))
+        if spec.period_y:
+            lo = np.min(spec.pos - spec.radii[:, None], axis=0)
+            hi = np.max(spec.pos + spec.radii[:, None], axis=0)
+            span = hi - lo
+            O.periodic = True
+            # periodic along y only in effect: x and z cells far larger than the scene
+            O.cell.setBox(3 * span[0] + 0.05, spec.period_y, 4 * span[2] + 0.05)
+        bodies = []
+        for k in range(n):
+            b = utils.sphere(tuple(spec.pos[k]), float(spec.radii[k]), material=mat,
+                             fixed=bool(spec.fixed[k]))
+            b.state.vel = Vector3(*spec.vel[k])
+            bodies.append(b)
+        O.bodies.append(bodies)
+        self.wall_ids = []
+        for w in spec.walls:
+            self.wall_ids.append(self._add_wall(w, mat))
+        self.states = [O.bodies[k].state for k in range(n)]
+        wall_bodies = [b for ids in self.wall_ids for b in ids]
+        self.wall_states_all = [O.bodies[b].state for b in wall_bodies]
+        # YADE body id - n -> our wall index
+        self.body_wall = np.array([w for w, ids in enumerate(self.wall_ids) for _ in ids], dtype=np.int64)
+        shapes = [yw.Bo1_Sphere_Aabb()]
+        igeoms = [yw.Ig2_Sphere_Sphere_ScGeom()]
+        if spec.walls:
+            shapes.append(yw.Bo1_Box_Aabb() if spec.period_y else yw.Bo1_Wall_Aabb())
+            igeoms.append(yw.Ig2_Box_Sphere_ScGeom() if spec.period_y else yw.Ig2_Wall_Sphere_ScGeom())
+        self.liquid = None
+        engines = [yw.ForceResetter(),
+                   yw.InsertionSortCollider(shapes, verletDist=p.numerics.skin_rel * d_mean),
+                   yw.InteractionLoop(igeoms, [yw.Ip2_ViscElMat_ViscElMat_ViscElPhys()],
+                                      [yw.Law2_ScGeom_ViscElPhys_Basic()])]
+        self._sampler = yw.PyRunner(command="_wetlib_yade_sample()", iterPeriod=1, initRun=True)
+        main = sys.modules["__main__"]
+        main._wetlib_yade_sample = self._sample
+        if spec.wet:
+            self.liquid = LiquidEngine(spec, self.states, self.delta0)
+            main._wetlib_liquid_engine = self.liquid
+            engines.append(yw.PyRunner(command="_wetlib_liquid_engine()", iterPeriod=1,
+                                       initRun=True))
+        self.newton = yw.NewtonIntegrator(damping=0.0, gravity=tuple(spec.gravity))
+        self.engines = engines + [self.newton]
+        O.engines = self.engines
+        O.dt = p.numerics.dt
+        if self.liquid is not None:
+            V_solid = float(np.sum(4.0 / 3.0 * math.pi * spec.radii[mobile] ** 3))
+            self.liquid.wet(V_solid)
+        self.sample = None
+
+    def _add_wall(self, w, mat):
+        axis, sense = _AXIS[tuple(int(round(c)) for c in w.normal)]
+        if not self.spec.period_y:
+            b = utils.wall(Vector3(*w.point), axis=axis, sense=sense, material=mat)
+            b.state.vel = Vector3(*w.velocity)
+            return [O.bodies.append(b)]
+        # periodic cells cannot hold an infinite Wall (its bound spans the cell):
+        # two fixed boxes, each half the period along y, their face on the plane
+        if axis != 0:
+            raise ValueError("periodic scenes support walls normal to x only")
+        t = 2 * float(self.spec.radii.max())
+        Ly = self.spec.period_y
+        zc, hz = 0.0, 2 * float(np.max(self.spec.pos[:, 2]) + 1e-3)
+        ids = []
+        for yc in (0.25 * Ly, 0.75 * Ly):
+            xc = w.point[0] - sense * t
+            b = utils.box(Vector3(xc, yc, zc), Vector3(t, 0.25 * Ly, hz), fixed=True, material=mat)
+            b.state.vel = Vector3(*w.velocity)
+            ids.append(O.bodies.append(b))
+        return ids
+
+    # --- running
+    @property
+    def time(self):
+        return O.time
+
+    @property
+    def step_count(self):
+        return O.iter
+
+    def advance(self, n_steps):
+        """Run n steps; the last one samples the pair forces between the law and Newton."""
+        n_steps = int(n_steps)
+        if n_steps > 1:
+            O.run(n_steps - 1, True)
+        O.engines = self.engines[:-1] + [self._sampler, self.newton]
+        O.run(1, True)
+        O.engines = self.engines
+        self.check()
+
+    def check(self):
+        pos = _gather([s.pos for s in self.states], self.n)
+        if not np.isfinite(pos).all():
+            from .reference import BlowUp
+            rep = self.dt_report
+            raise BlowUp(f"non-finite state at step {O.iter} (t = {O.time:.4e} s): dt = "
+                         f"{O.dt:.3e} s is {O.dt / rep.critical:.2f} x the critical step of the "
+                         f"'{rep.limiting}' term ({rep.critical:.3e} s); reduce dt")
+
+    def _sample(self):
+        """Contact forces as the law left them this step (before Newton), as arrays."""
+        n = self.n
+        rows = []
+        for I in O.interactions:
+            if not I.isReal:
+                continue
+            fn, fs, c, nv = I.phys.normalForce, I.phys.shearForce, I.geom.contactPoint, I.geom.normal
+            rows.append((I.id1, I.id2, fn[0], fn[1], fn[2], fs[0], fs[1], fs[2],
+                         c[0], c[1], c[2], nv[0], nv[1], nv[2]))
+        a = np.array(rows, dtype=float).reshape(-1, 14)
+        id1, id2 = a[:, 0].astype(np.int64), a[:, 1].astype(np.int64)
+        Fn, Fs, cp, nrm = a[:, 2:5], a[:, 5:8], a[:, 8:11], a[:, 11:14]
+        allst = self.states + self.wall_states_all
+        nb = len(allst)
+        pos = _gather([s.pos for s in allst], nb)
+        vel = _gather([s.vel for s in allst], nb)
+        angvel = _gather([s.angVel for s in allst], nb)
+        # the ViscEl law's tangential dashpot is not stored by YADE: rebuild it for the
+        # contacts that stick (|Fs| below the Coulomb cap), as the law computed it
+        shift = np.zeros_like(cp)
+        if self.spec.period_y:
+            d = pos[id2] - pos[id1]
+            shift[:, 1] = self.spec.period_y * np.round(d[:, 1] / self.spec.period_y)
+        c1x, c2x = cp - pos[id1], cp - pos[id2] + shift
+        rel = (vel[id1] + np.cross(angvel[id1], c1x)) - (vel[id2] + np.cross(angvel[id2], c2x))
+        vt = rel - np.einsum("ij,ij->i", rel, nrm)[:, None] * nrm
+        cap2 = np.einsum("ij,ij->i", Fn, Fn) * self.spec.params.material.mu ** 2
+        stick = np.einsum("ij,ij->i", Fs, Fs) < cap2 * (1 - 1e-9)
+        f2 = Fn + Fs + np.where(stick[:, None], self.spec.params.material.gamma_t * vt, 0.0)
+        # our convention: i a particle, j a particle or wall n + w; force on j
+        w1 = id1 >= n
+        i = np.where(w1, id2, id1)
+        j = id2.copy()
+        if len(self.body_wall):
+            wall_of = np.concatenate([np.zeros(n, np.int64), n + self.body_wall])
+            j = np.where(w1, wall_of[np.minimum(id1, len(wall_of) - 1)],
+                         np.where(id2 >= n, wall_of[np.minimum(id2, len(wall_of) - 1)], id2))
+        f = np.where(w1[:, None], -f2, f2)
+        self.sample = dict(i=i, j=j, f=f, cp=cp, pos=pos[:n], vel=vel[:n])
+
+    def state(self):
+        pos = _gather([s.pos for s in self.states], self.n)
+        vel = _gather([s.vel for s in self.states], self.n)
+        return pos, vel, self.spec.radii, self.spec.fixed
+
+    @property
+    def V_b0(self):
+        return None if self.liquid is None else self.liquid.bridges.V_b0
+
+    def interactions(self):
+        s = self.sample
+        if s is None:
+            return None
+        n = self.n
+        i, j = s["i"], s["j"]
+        is_wall = j >= n
+        jp = np.where(is_wall, 0, j)
+        # branch: centre i -> centre j (minimum image along y), or to the contact point
+        d = s["pos"][jp] - s["pos"][i]
+        if self.spec.period_y:
+            d[:, 1] -= self.spec.period_y * np.round(d[:, 1] / self.spec.period_y)
+        branch = np.where(is_wall[:, None], s["cp"] - s["pos"][i], d)
+        out = {"i": i, "j": j, "branch": branch, "f_contact": s["f"],
+               "contact": np.ones(len(i), dtype=bool)}
+        if self.liquid is not None and self.liquid.last is not None:
+            L = self.liquid.last
+            g = L["g"]
+            out["i"] = np.concatenate([i, g.i])
+            out["j"] = np.concatenate([j, g.j])
+            out["branch"] = np.concatenate([branch, g.branch])
+            z = np.zeros((len(i), 3))
+            out["f_contact"] = np.concatenate([s["f"], np.zeros((len(g.i), 3))])
+            out["f_capillary"] = np.concatenate([z, L["fc"][:, None] * g.n])
+            out["f_viscous"] = np.concatenate([z, L["fv"][:, None] * g.n])
+            out["contact"] = np.concatenate([out["contact"], np.zeros(len(g.i), bool)])
+            out["bridge"] = np.concatenate([np.zeros(len(i), bool), L["alive"]])
+        return out
+
+    def wall_forces(self):
+        out = np.zeros((len(self.wall_ids), 3))
+        for w, ids in enumerate(self.wall_ids):
+            for b in ids:
+                f = O.forces.f(b)
+                out[w] += (f[0], f[1], f[2])
+        return out    # O.forces.f includes the bridge forces the liquid engine put on walls
+
+    def energy_budget(self):
+        return None
+
+    def n_bridges(self):
+        return 0 if self.liquid is None else self.liquid.bridges.n_alive
+
+    def close(self):
+        O.reset()
