@@ -75,6 +75,10 @@ class ReferenceBackend:
         b = self.engine.bridges
         return 0 if b is None else b.n_alive
 
+    def bridge_pairs(self):
+        b = self.engine.bridges
+        return None if b is None else b.pairs(self.engine.n + len(self.engine.walls))
+
     def energy_budget(self):
         return self.engine.energies()
 

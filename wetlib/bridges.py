@@ -93,6 +93,11 @@ class LiquidBridges:
               if self.liquid.eta > 0 else zero)
         return fc, fv
 
+    def pairs(self, n_total):
+        """(i, j) of the live bridges; n_total = particles + walls (the key base)."""
+        k = self.table.keys[self.table["alive"]]
+        return k // n_total, k % n_total
+
     @property
     def n_alive(self) -> int:
         return int(self.table["alive"].sum())

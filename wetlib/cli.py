@@ -88,19 +88,21 @@ def build_parser():
     run = sub.add_parser("run", help="run one scene on one backend")
     rsub = run.add_subparsers(dest="scene", required=True)
     for scene, flags in SCENE_FLAGS.items():
-        sp = rsub.add_parser(scene, help=f"{scene} scene",
-                             formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        sp = rsub.add_parser(scene, help=f"{scene} scene")
         sp.add_argument("--backend", choices=["reference", "yade"], default="reference",
-                        help="engine")
+                        help="engine (default reference)")
         sp.add_argument("--out", required=True, help="run directory (written atomically)")
-        sp.add_argument("--n", type=int, default=DEFAULT_N[scene], help="number of primary particles")
-        sp.add_argument("--seed", type=int, default=0, help="packing seed")
-        sp.add_argument("--output-dt", type=float, default=None, help="time between output rows [s]")
+        sp.add_argument("--n", type=int, default=DEFAULT_N[scene],
+                        help=f"number of primary particles (default {DEFAULT_N[scene]})")
+        sp.add_argument("--seed", type=int, default=0, help="packing seed (default 0)")
+        sp.add_argument("--output-dt", type=float, default=None,
+                        help="time between output rows [s] (default: the scene's)")
         sp.add_argument("--no-plot", action="store_true", help="do not draw the run's figures")
         sp.add_argument("--quiet", action="store_true", help="no progress lines")
         g = sp.add_argument_group("scene")
         for flag, name, typ, unit, default, text in flags:
-            g.add_argument(flag, dest=f"s_{name}", type=typ, default=default, help=f"{text} [{unit}]")
+            g.add_argument(flag, dest=f"s_{name}", type=typ, default=default,
+                           help=f"{text} [{unit}] (default {default})")
         add_param_flags(sp)
     demo = sub.add_parser("demo", help="one small run of each scene, with pictures")
     demo.add_argument("--out", default="results/demo")

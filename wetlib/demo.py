@@ -5,22 +5,25 @@ import os
 import time
 
 from . import scenes
-from .params import Liquid, Params
+from .params import Liquid, Numerics, Params
 from .plots import plot_run
 from .runner import run_scene
 
-# small but complete: the aggregate of 100 grains, a 400-grain column
+# small but complete: aggregates of 80 grains with water (Table 1 dt), and a 200-grain column
+# with a weak liquid (water would hold a column this small, SPEC section 7) at dt = 1.5e-7 s,
+# the largest step the safety check accepts for these grains (tangential term)
 DEMO = [
-    ("compression", dict(n=100, wall_speed=0.1, strain=0.2)),
-    ("impact", dict(n=100, speed=1.0)),
-    ("column", dict(n=400, aspect=2.0, duration=0.06)),
+    ("compression", 0.072, 8e-8, dict(n=80, wall_speed=0.1, strain=0.2)),
+    ("impact", 0.072, 8e-8, dict(n=80, speed=1.0)),
+    ("column", 0.01, 1.5e-7, dict(n=200, aspect=2.0, duration=0.04)),
 ]
 
 
 def demo(out, backend="reference"):
     t0 = time.time()
-    for scene, kw in DEMO:
-        spec = scenes.SCENES[scene](Params(liquid=Liquid(gamma_s=0.072)), **kw)
+    for scene, gamma_s, dt, kw in DEMO:
+        params = Params(liquid=Liquid(gamma_s=gamma_s), numerics=Numerics(dt=dt))
+        spec = scenes.SCENES[scene](params, **kw)
         d = os.path.join(out, scene)
         s = run_scene(spec, backend, d)
         plot_run(d)

@@ -51,14 +51,14 @@ def counts(inter, n_particles, n_bridges):
     return out
 
 
-def fragments(inter, n_particles, fixed):
+def fragments(bridge_pairs, n_particles, fixed):
     """Connected components of the bridge graph among mobile grains: count and largest share."""
     mob = np.nonzero(~fixed)[0]
-    if inter is None or "bridge" not in inter:
+    if bridge_pairs is None:
         return {"n_fragments": int(len(mob)), "largest_fragment": 1.0 / max(len(mob), 1)}
-    b = inter["bridge"] & (inter["j"] < n_particles)
-    i, j = inter["i"][b], inter["j"][b]
-    g = coo_matrix((np.ones(len(i)), (i, j)), shape=(n_particles, n_particles))
+    i, j = bridge_pairs
+    keep = j < n_particles
+    g = coo_matrix((np.ones(int(keep.sum())), (i[keep], j[keep])), shape=(n_particles, n_particles))
     _, lab = connected_components(g, directed=False)
     sizes = np.bincount(lab[mob])
     sizes = sizes[sizes > 0]

@@ -197,9 +197,9 @@ def _build_column(spec: ColumnSpec):
     d_mean = float(2 * radii.mean())
     # footprint L0 x width_y and dense height H0 = aspect L0 at solid fraction ~0.6
     L0 = (solid_volume(radii) / (0.6 * spec.aspect * spec.width_y)) ** 0.5
-    H_loose = spec.aspect * L0 * 0.6 / 0.2
+    H_loose = spec.aspect * L0 * 0.6 / 0.3
     in_box = lambda x: (np.ones(len(x), bool), x[:, 2] + 1e-3 * x[:, 0])
-    pos = loose_cloud(radii, in_box, [0, 0, d_mean], [L0, spec.width_y, 10 * H_loose], rng)
+    pos = loose_cloud(radii, in_box, [0, 0, d_mean], [L0, spec.width_y, 10 * H_loose], rng, phi=0.3)
     bed_pos, bed_r = rough_bed(L0, spec.width_y, d_mean, x0=0.0)
     allpos = np.vstack([pos, bed_pos])
     allr = np.concatenate([radii, bed_r])
@@ -209,9 +209,14 @@ def _build_column(spec: ColumnSpec):
     p = _prep_params(radii, True, gamma_n=0.8 * 2 * math.sqrt(0.5 * m * spec.kn))
     e = ReferenceEngine(allpos, allr, p, walls=walls, fixed=fixed, period_y=spec.width_y,
                         track_energy=False)
-    t_fall = math.sqrt(2 * H_loose / 9.81)
-    _relax(e, drag_time=0.3 * t_fall, max_steps=int(8 * t_fall / e.dt), tol_speed=2e-3)
-    _relax(e, drag_time=1e-3, max_steps=20000, tol_speed=2e-4)
+    # deposit at 100 g (10x faster; overlaps rho 100 g H d^2 / kn ~ 3e-5 d, negligible), then
+    # let the column settle at 1 g
+    g_dep = 100 * 9.81
+    e.set_gravity((0, 0, -g_dep))
+    t_fall = math.sqrt(2 * H_loose / g_dep)
+    _relax(e, drag_time=0.5 * t_fall, max_steps=int(6 * t_fall / e.dt), tol_speed=5e-3)
+    e.set_gravity((0, 0, -9.81))
+    _relax(e, drag_time=1e-3, max_steps=10000, tol_speed=2e-4)
     pos = e.pos[:spec.n].copy()
     pos[:, 1] = np.mod(pos[:, 1], spec.width_y)
     H0 = float(np.max(pos[:, 2] + radii))

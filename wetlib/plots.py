@@ -33,11 +33,19 @@ def plot_run(run_dir):
     if scene in ("compression", "impact"):
         fig, ax = plt.subplots(figsize=(6, 4))
         t_ms = ts["time"] * 1e3
-        ax.plot(t_ms, ts["sigma_zz"], "k-", label="total")
+        # instantaneous samples carry grain-scale spikes: show them faintly, and a running
+        # mean over 1/25 of the run that the eye can read
+        w = max(1, len(ts) // 25)
+        smooth = lambda y: pd.Series(y).rolling(w, center=True, min_periods=1).mean()
+        ax.plot(t_ms, ts["sigma_zz"], color="0.8", lw=0.6, label="total (each sample)")
+        ax.plot(t_ms, smooth(ts["sigma_zz"]), "k-", label=f"total (running mean of {w})")
         for part, style in (("contact", "--"), ("capillary", ":"), ("viscous", "-.")):
             col = f"sigma_zz_{part}"
             if col in ts and np.any(ts[col] != 0):
-                ax.plot(t_ms, ts[col], style, label=part)
+                ax.plot(t_ms, smooth(ts[col]), style, label=f"{part} (running mean)")
+        sm = smooth(ts["sigma_zz"])
+        lo = min(0.0, float(np.nanmin([smooth(ts[c]).min() for c in ts if c.startswith("sigma_zz")])))
+        ax.set_ylim(1.2 * lo, 1.3 * float(sm.max()) if sm.max() > 0 else None)
         ax.set_xlabel("time (ms)")
         ax.set_ylabel("mean vertical stress sigma_zz (Pa)")
         ax.set_title(f"{scene}: {_label(meta)}", fontsize=9)
@@ -62,7 +70,8 @@ def force_chains(run_dir, meta, snaps):
     keys = sorted(k for k in snaps.files if k.startswith("pair_fn_"))
     if len(keys) < 2:
         return
-    tag = keys[1][len("pair_fn_"):]             # first snapshot after loading starts
+    # the scene's focus time (early loading / just after touchdown), else the second snapshot
+    tag = f"{int(snaps['focus_row']):05d}" if "focus_row" in snaps.files else keys[1][len("pair_fn_"):]
     pos, fn = snaps[f"pos_{tag}"], snaps[f"pair_fn_{tag}"]
     i, j = snaps[f"pair_i_{tag}"], snaps[f"pair_j_{tag}"]
     radii = snaps["radii"]

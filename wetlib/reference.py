@@ -82,6 +82,10 @@ class ReferenceEngine:
         if self.bridges is not None:
             self.bridges.on_rebuild(keys)
 
+    def set_gravity(self, g):
+        self.g = np.asarray(g, dtype=float)
+        self.g_mobile = np.where(self.fixed[:, None], 0.0, self.g[None, :])
+
     def block_rotations(self):
         """Freeze every rotation (as YADE's blockedDOFs='XYZ')."""
         self.inv_I[:] = 0.0

@@ -133,7 +133,7 @@ def row_measures(spec: SceneSpec, be, volume_fixed=None):
     if spec.name == "column":
         row.update(measures.column_shape(pos, radii, fixed, spec.info["L0"]))
     if spec.name == "impact":
-        row.update(measures.fragments(inter, len(pos), fixed))
+        row.update(measures.fragments(be.bridge_pairs(), len(pos), fixed))
     return row
 
 
@@ -160,6 +160,10 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
         write_json(os.path.join(tmp, "params.json"), meta)
         rows = [row_measures(spec, be)]
         snap_at = set(np.linspace(0, n_rows, n_snapshots).round().astype(int).tolist())
+        focus = None
+        if spec.focus_time is not None:
+            focus = min(n_rows, max(1, int(round(spec.focus_time / (k_out * dt)))))
+            snap_at.add(focus)
         snaps = {}
         _snapshot(snaps, 0, be)
         prog = Progress(total, f"{spec.name}/{backend}") if progress else None
@@ -173,6 +177,8 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
                 prog.update(be.step_count, be.time)
         wall = time.perf_counter() - t0
         _write_csv(os.path.join(tmp, "timeseries.csv"), rows)
+        if focus is not None:
+            snaps["focus_row"] = np.array(focus)
         np.savez(os.path.join(tmp, "snapshots.npz"), **snaps)
         summary = summarize(spec, rows)
         summary.update({"wall_s": wall, "n_steps": total, "backend": backend,

@@ -39,6 +39,7 @@ class SceneSpec:
     period_y: float = None
     z_ref: float = 0.0                  # potential energy datum (the bed's top)
     stress_volume: str = "hull"         # V of eq. 5: convex hull of the mobile grains
+    focus_time: float = None            # a snapshot is taken here too (force-chain picture)
     info: dict = field(default_factory=dict)   # scene-level derived numbers for params.json
 
     def __post_init__(self):
@@ -89,7 +90,7 @@ def compression(params: Params, n=150, seed=0, wall_speed=0.2, strain=0.3, gravi
                                * math.sqrt(params.material.rho / sig)) if sig > 0 else math.inf
     return SceneSpec("compression", pos, radii, params, duration=strain * D / wall_speed,
                      output_dt=output_dt, walls=walls, gravity=(0, 0, -gravity), z_ref=z_lo,
-                     info=info)
+                     focus_time=0.1 * strain * D / wall_speed, info=info)
 
 
 def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e-5):
@@ -112,7 +113,8 @@ def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e
     info["time_to_impact"] = t_hit
     return SceneSpec("impact", pos, radii, params, duration=duration, output_dt=output_dt,
                      vel=vel, walls=[WallSpec((0, 0, 0), (0, 0, 1), name="ground")],
-                     gravity=(0, 0, -9.81), z_ref=0.0, info=info)
+                     gravity=(0, 0, -9.81), z_ref=0.0, focus_time=t_hit + 0.1 * D / speed,
+                     info=info)
 
 
 def column(params: Params, n=600, seed=0, aspect=2.0, width_y=5e-3, duration=None,

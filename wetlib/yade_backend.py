@@ -191,17 +191,17 @@ class YadeBackend:
             b = utils.wall(Vector3(*w.point), axis=axis, sense=sense, material=mat)
             b.state.vel = Vector3(*w.velocity)
             return [O.bodies.append(b)]
-        # periodic cells cannot hold an infinite Wall (its bound spans the cell):
-        # two fixed boxes, each half the period along y, their face on the plane
+        # periodic cells cannot hold an infinite Wall (its bound spans the cell), nor a body
+        # spanning half the period: three fixed boxes, each a third of it, face on the plane
         if axis != 0:
             raise ValueError("periodic scenes support walls normal to x only")
         t = 2 * float(self.spec.radii.max())
         Ly = self.spec.period_y
         zc, hz = 0.0, 2 * float(np.max(self.spec.pos[:, 2]) + 1e-3)
         ids = []
-        for yc in (0.25 * Ly, 0.75 * Ly):
+        for yc in (Ly / 6, Ly / 2, 5 * Ly / 6):
             xc = w.point[0] - sense * t
-            b = utils.box(Vector3(xc, yc, zc), Vector3(t, 0.25 * Ly, hz), fixed=True, material=mat)
+            b = utils.box(Vector3(xc, yc, zc), Vector3(t, Ly / 6, hz), fixed=True, material=mat)
             b.state.vel = Vector3(*w.velocity)
             ids.append(O.bodies.append(b))
         return ids
@@ -326,6 +326,9 @@ class YadeBackend:
 
     def n_bridges(self):
         return 0 if self.liquid is None else self.liquid.bridges.n_alive
+
+    def bridge_pairs(self):
+        return None if self.liquid is None else self.liquid.bridges.pairs(self.n + len(self.spec.walls))
 
     def close(self):
         O.reset()

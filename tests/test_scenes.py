@@ -1,0 +1,168 @@
+"""Packings and the three scenes on both backends (smoke sizes), run outputs, CLI errors."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from wetlib import packing, scenes
+from wetlib.params import Liquid, Numerics, Params
+from wetlib.runner import run_scene
+from wetlib.timestep import UnsafeTimeStep
+from wetlib.yade_env import yade_available
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BACKENDS = ["reference"] + (["yade"] if yade_available() else [])
+WET = Params(liquid=Liquid(gamma_s=0.072))
+DRY = Params(liquid=Liquid(gamma_s=0.0, eta=0.0))
+
+
+def test_aggregate_packing_dense_and_reproducible():
+    spec = packing.AggregateSpec(n=40, seed=3)
+    a = packing.aggregate(spec)            # built once, then cached
+    b = packing._build_aggregate(spec)     # built again from the seed
+    assert np.array_equal(a["pos"], b["pos"]) and np.array_equal(a["radii"], b["radii"])
+    # a 40-grain cluster has a large surface layer: its hull fraction is below the bulk 0.55-0.6
+    assert 0.45 < float(a["solid_fraction"]) < 0.66
+    assert float(a["coordination"]) > 3.0          # in contact: wetting finds the network
+    d = 2 * a["radii"]
+    assert d.min() >= 0.8e-3 and d.max() <= 1.2e-3
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_compression_run_directory_is_complete(backend, tmp_path):
+    spec = scenes.compression(WET, n=40, wall_speed=0.2, strain=0.05, output_dt=2e-5)
+    out = tmp_path / "run"
+    s = run_scene(spec, backend, str(out), progress=False)
+    assert sorted(os.listdir(out)) == ["params.json", "snapshots.npz", "summary.json",
+                                       "timeseries.csv"]
+    meta = json.load(open(out / "params.json"))
+    der = meta["derived"]
+    for key in ("d_rupt", "lambda_equal_mean_pair", "V_b", "critical_dt", "delta0"):
+        assert key in der
+    assert der["critical_dt"]["limiting_term"] in ("normal", "tangential", "lubrication")
+    assert meta["backend"] == backend and meta["git_commit"] and "numpy" in meta["versions"]
+    ts = pd.read_csv(out / "timeseries.csv")
+    for col in ("time", "sigma_zz", "sigma_zz_contact", "sigma_zz_capillary", "sigma_zz_viscous",
+                "F_top_z", "n_bridges", "n_contacts", "E_cx", "E_cz"):
+        assert col in ts
+    assert ts["n_bridges"].iloc[0] > 0
+    # the plates push: the top wall feels a downward... i.e. the grains push it up
+    assert ts["F_top_z"].iloc[1:].max() > 0
+    assert s["n_steps"] == round(spec.duration / 8e-8 / 250) * 250
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_impact_stress_zero_before_touchdown_then_loaded(backend, tmp_path):
+    spec = scenes.impact(WET, n=40, speed=1.0, output_dt=1e-5)
+    spec.duration = spec.info["time_to_impact"] + 4e-4
+    run_scene(spec, backend, str(tmp_path / "imp"), progress=False)
+    ts = pd.read_csv(tmp_path / "imp" / "timeseries.csv")
+    before = ts[ts["time"] < 0.8 * spec.info["time_to_impact"]]
+    after = ts[ts["time"] > spec.info["time_to_impact"]]
+    peak = after["sigma_zz"].abs().max()
+    assert peak > 0
+    # in free fall the contact push and the capillary pull balance: total ~ 0 beside the impact
+    assert before["sigma_zz"].abs().max() < 0.05 * peak
+    assert before["F_ground_z"].abs().max() == 0.0 and after["F_ground_z"].abs().max() > 0
+    assert "n_fragments" in ts and ts["n_fragments"].iloc[0] == 1
+
+
+def test_dry_aggregate_stops_bouncing_on_plane(tmp_path):
+    p = Params(liquid=Liquid(gamma_s=0.0, eta=0.0), numerics=Numerics(dt=1.5e-7))
+    # a cohesionless heap collapses on the time scale sqrt(D/g) ~ 20 ms
+    spec = scenes.impact(p, n=20, speed=0.5, output_dt=5e-4)
+    spec.duration = spec.info["time_to_impact"] + 20e-3
+    run_scene(spec, "reference", str(tmp_path / "rest"), progress=False)
+    ts = pd.read_csv(tmp_path / "rest" / "timeseries.csv")
+    # vertical motion dies out and the heap ends below where it started. Grains that roll
+    # away keep their horizontal speed: with no rolling resistance (SPEC section 2) nothing
+    # dissipates pure rolling on a plane, so "all at rest" is not what this model predicts
+    # restitution e ~ 0.4 removes 1 - e^2 ~ 84 % of the vertical energy per bounce: two
+    # bounces' worth is a factor ~40; we ask for 30 (measured: ~100 after 20 ms)
+    assert ts["E_cz"].iloc[-1] < ts["E_cz"].max() / 30
+    assert ts["E_p"].iloc[-1] < 0.8 * ts["E_p"].iloc[0]
+    assert ts["E_k"].iloc[-1] < 0.5 * ts["E_k"].max()
+    # budget of the reference engine closes
+    assert ts["energy_budget_error"].max() < 0.01
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_column_collapse_smoke(backend, tmp_path):
+    p = Params(liquid=Liquid(gamma_s=0.0, eta=0.0), numerics=Numerics(dt=1.5e-7))
+    spec = scenes.column(p, n=120, aspect=2.0, duration=0.02, output_dt=1e-3)
+    assert [w.name for w in spec.walls] == ["back"]         # front wall removed at release
+    run_scene(spec, backend, str(tmp_path / "col"), progress=False)
+    ts = pd.read_csv(tmp_path / "col" / "timeseries.csv")
+    # the released dry column falls and spreads: E_cz rises first, the front moves out
+    assert ts["E_cz"].max() > 0 and ts["E_cx"].max() > 0
+    assert ts["front"].iloc[-1] > ts["front"].iloc[0]
+    assert ts["height"].iloc[-1] < ts["height"].iloc[0]
+    assert ts["E_p"].iloc[-1] < ts["E_p"].iloc[0]
+
+
+def test_unsafe_dt_refused_before_any_file(tmp_path):
+    p = Params(liquid=Liquid(eta=10.0), numerics=Numerics(dt=8e-8))
+    spec = scenes.compression(p, n=40, strain=0.05)
+    with pytest.raises(UnsafeTimeStep):
+        run_scene(spec, "reference", str(tmp_path / "bad"), progress=False)
+    assert not os.listdir(tmp_path)
+
+
+def test_failed_run_keeps_previous_result(tmp_path):
+    spec = scenes.compression(WET, n=40, wall_speed=0.2, strain=0.02, output_dt=2e-5)
+    out = tmp_path / "run"
+    run_scene(spec, "reference", str(out), progress=False)
+    before = (out / "timeseries.csv").read_text()
+
+    class Boom(Exception):
+        pass
+
+    import wetlib.runner as runner
+    orig = runner.row_measures
+    calls = {"n": 0}
+
+    def failing(*a, **k):
+        calls["n"] += 1
+        if calls["n"] > 3:
+            raise Boom()
+        return orig(*a, **k)
+
+    runner.row_measures = failing
+    try:
+        with pytest.raises(Boom):
+            run_scene(spec, "reference", str(out), progress=False)
+    finally:
+        runner.row_measures = orig
+    assert (out / "timeseries.csv").read_text() == before
+    assert sorted(os.listdir(tmp_path)) == ["run"]        # no temporary left behind
+
+
+def test_cli_bad_parameter_is_one_line_error(tmp_path):
+    out = tmp_path / "x"
+    r = subprocess.run([sys.executable, "-m", "wetlib", "run", "impact", "--theta", "3",
+                        "--out", str(out)], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 2
+    err = [l for l in r.stderr.splitlines() if l.strip() and not l.startswith("Using python")]
+    assert err == ["error: theta = 3.0 is outside the allowed range [0, 1.5708)"]
+    assert not out.exists()
+
+
+@pytest.mark.skipif(not yade_available(), reason="YADE not installed")
+def test_yade_scene_builds_only_what_it_needs():
+    from wetlib.yade_backend import O, YadeBackend
+    dry = scenes.impact(DRY, n=40)
+    YadeBackend(dry)
+    names = [type(e).__name__ for e in O.engines]
+    assert "PyRunner" not in names                    # a dry run carries no liquid code
+    assert sum(1 for b in O.bodies if type(b.shape).__name__ == "Wall") == 1   # one plane
+    wet = scenes.compression(WET, n=40)
+    YadeBackend(wet)
+    names = [type(e).__name__ for e in O.engines]
+    assert names.count("PyRunner") == 1
+    assert names.index("PyRunner") == names.index("InteractionLoop") + 1
+    assert names[-1] == "NewtonIntegrator"
+    assert tuple(O.engines[-1].gravity) == (0.0, 0.0, 0.0)     # compression: no gravity
