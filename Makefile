@@ -3,15 +3,20 @@ PY      := /usr/bin/python3
 DEBS    := yade python3-numpy python3-scipy python3-matplotlib python3-pandas python3-pytest
 STAMP   := .setup.stamp
 SUDO    := $(shell [ "$$(id -u)" = 0 ] && echo "" || (command -v sudo >/dev/null && echo sudo || echo NOSUDO))
-BACKEND ?= reference
+BACKEND ?= yade
+QUICK   ?= 0
+QFLAG   := $(if $(filter 1,$(QUICK)),--quick,)
+SDIR    := results/$(if $(filter 1,$(QUICK)),studies_quick,studies)
+STUDIES := compression impact collapse
 
-.PHONY: setup test demo bench clean help
+.PHONY: setup test demo bench clean help $(addprefix study-,$(STUDIES)) studies
 
 help:
 	@echo "make demo   - set up, then run one small scene of each kind and draw its pictures"
 	@echo "make test   - set up, then run the test suite (smoke sizes, < 10 min)"
 	@echo "make bench  - throughput of both backends, written to results/bench/"
 	@echo "make setup  - install YADE and the Python packages from Debian (idempotent)"
+	@echo "make -j2 study-compression|study-impact|study-collapse [QUICK=1] [BACKEND=yade|reference]"
 
 # Idempotent: installs only what dpkg does not already report as installed.
 setup: $(STAMP)
@@ -36,3 +41,21 @@ bench: setup
 
 clean:
 	rm -rf $(STAMP) runs cache
+
+# Studies: one make target a row of studies/<name>.csv. `sync` rewrites a row's file only when
+# the row changed, so make re-runs exactly those rows; the figures are redrawn after them.
+ifneq ($(filter study-% studies,$(MAKECMDGOALS)),)
+SYNC = $$(shell $(PY) -m wetlib.study sync $(1) $(QFLAG))
+endif
+define STUDY_template
+$(1)_ROWS := $(SYNC)
+$(SDIR)/$(1)/%/summary.json: $(SDIR)/$(1)/rows/%.json | $(STAMP)
+	@echo "study $(1): row $$* ($(BACKEND)) -> $(SDIR)/$(1)/$$*.log"
+	@$(PY) -m wetlib.study run $(1) $$* --backend $(BACKEND) $(QFLAG) > $(SDIR)/$(1)/$$*.log 2>&1 \
+	  || { echo "study $(1): row $$* FAILED, end of its log:"; tail -n 15 $(SDIR)/$(1)/$$*.log; exit 1; }
+study-$(1): $$(patsubst %,$(SDIR)/$(1)/%/summary.json,$$($(1)_ROWS))
+	$(PY) -m wetlib.study figure $(1) $(QFLAG)
+endef
+$(foreach s,$(STUDIES),$(eval $(call STUDY_template,$(s))))
+
+studies: $(addprefix study-,$(STUDIES))

@@ -70,7 +70,8 @@ def test_sphere_on_wall_uses_full_mass():
         if touched and d >= 0:
             break
     f = two_body_facts(M, 1e6, 0.5)
-    assert e.vel[0, 2] / v == pytest.approx(f["restitution"], rel=5e-3)
+    # m* = m against a wall; the contact ends inside a step: error bounded by ~ dt / t_c
+    assert abs(e.vel[0, 2] / v / f["restitution"] - 1) < 2 * dt / f["contact_time"]
     assert e.wall_force.shape == (1, 3)
 
 

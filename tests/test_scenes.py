@@ -38,7 +38,12 @@ def test_compression_run_directory_is_complete(backend, tmp_path):
     out = tmp_path / "run"
     s = run_scene(spec, backend, str(out), progress=False)
     assert sorted(os.listdir(out)) == ["params.json", "snapshots.npz", "summary.json",
-                                       "timeseries.csv"]
+                                       "timeseries.csv", "vtk"]
+    from wetlib.vtk import read_points
+    vtks = sorted(os.listdir(out / "vtk"))
+    assert len(vtks) >= 6
+    pos, radii = read_points(str(out / "vtk" / vtks[0]))
+    assert np.allclose(pos, spec.pos, atol=1e-12) and np.allclose(radii, spec.radii)
     meta = json.load(open(out / "params.json"))
     der = meta["derived"]
     for key in ("d_rupt", "lambda_equal_mean_pair", "V_b", "critical_dt", "delta0"):
@@ -166,3 +171,13 @@ def test_yade_scene_builds_only_what_it_needs():
     assert names.index("PyRunner") == names.index("InteractionLoop") + 1
     assert names[-1] == "NewtonIntegrator"
     assert tuple(O.engines[-1].gravity) == (0.0, 0.0, 0.0)     # compression: no gravity
+
+
+def test_unsafe_override_blowup_is_reported_not_written(tmp_path):
+    # 60 x the critical step with the expert override: the run must stop with a clear error
+    from wetlib.reference import BlowUp
+    p = Params(liquid=Liquid(gamma_s=0.072), numerics=Numerics(dt=2e-5, allow_unsafe_dt=True))
+    spec = scenes.compression(p, n=40, wall_speed=0.2, strain=0.3, output_dt=2e-4)
+    with pytest.raises(BlowUp, match=r"at step \d+ .*critical step of the '\w+' term.*reduce dt"):
+        run_scene(spec, "reference", str(tmp_path / "boom"), progress=False)
+    assert not os.listdir(tmp_path)

@@ -59,9 +59,11 @@ class ReferenceBackend:
         if last is None:
             return None
         g = last["g"]
-        out = {"i": g.i, "j": g.j, "branch": g.branch,
-               "f_contact": last["fn"][:, None] * g.n + last["ft"],
-               "contact": last["contact"]}
+        f_contact = last["fn"][:, None] * g.n
+        f_contact[last["c"]] += last["ft"]
+        contact = np.zeros(len(g.i), dtype=bool)
+        contact[last["c"]] = True
+        out = {"i": g.i, "j": g.j, "branch": g.branch, "f_contact": f_contact, "contact": contact}
         if last["fc"] is not None:
             out["f_capillary"] = last["fc"][:, None] * g.n
             out["f_viscous"] = last["fv"][:, None] * g.n

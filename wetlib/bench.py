@@ -39,17 +39,20 @@ def worker(n, steps, backend, wet, k, profile=None):
     be = make_backend(spec, backend)
     be.advance(max(10, steps // 10))            # warm-up: neighbour lists, first contacts
     if profile:
-        import cProfile
-        import pstats
-        pr = cProfile.Profile()
-        pr.enable()
+        be.liquid.timers = {}
     t0 = time.perf_counter()
     be.advance(steps)
     wall = time.perf_counter() - t0
     if profile:
-        pr.disable()
+        # where a wet step's time goes: the liquid engine's phases, and the rest (YADE's C++)
+        tm = be.liquid.timers
+        lines = [f"YADE wet, k = {k}, {spec.n_mobile} grains, {steps} steps: {wall / steps * 1e3:.3f} ms/step"]
+        for phase, sec in sorted(tm.items(), key=lambda kv: -kv[1]):
+            lines.append(f"  {phase:34s} {sec / steps * 1e3:.3f} ms/step ({sec / wall:.0%})")
+        rest = wall - sum(tm.values())
+        lines.append(f"  {'YADE C++ steps + PyRunner calls':34s} {rest / steps * 1e3:.3f} ms/step ({rest / wall:.0%})")
         with open(profile, "w") as f:
-            pstats.Stats(pr, stream=f).sort_stats("tottime").print_stats(15)
+            f.write("\n".join(lines) + "\n")
     return {"wall_s": wall, "n_particles": spec.n_mobile, "n_steps": steps}
 
 
@@ -81,13 +84,12 @@ def bench(out, n=1000, steps=1000, repeats=3):
         print(f"{label:22s} {backend:9s} median {rows[-1]['wall_s']:.3f} s  "
               f"{rows[-1]['particle_steps_per_s']:.3g} particle-steps/s", flush=True)
     # two independent YADE dry runs at once against one: throughput of the pair
+    # each worker times its own stepping; both start together and set up alike, so the timed
+    # sections overlap, and the slower of the two is the pair's wall time
     walls = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
         procs = [_spawn(n, steps, "yade", False, 1, 1) for _ in range(2)]
-        for p in procs:
-            _collect(p)
-        walls.append((time.perf_counter() - t0))
+        walls.append(max(_collect(p)["wall_s"] for p in procs))
     r = _row("aggregate_dry_2x_parallel", "yade", n, steps, walls, 1, 1)
     r["particle_steps_per_s"] *= 2      # two runs' worth of work in that wall time
     rows.append(r)
@@ -100,7 +102,7 @@ def bench(out, n=1000, steps=1000, repeats=3):
     notes = {"openmp_j2_parallel_efficiency": (j2["particle_steps_per_s"] / base) / 2,
              "two_runs_parallel_efficiency": (par["particle_steps_per_s"] / base) / 2}
     # where the Python liquid engine's time goes
-    prof = os.path.join(out, "profile_yade_wet_k1.txt")
+    prof = os.path.join(out, "profile_yade_wet_k1.txt")     # a text table, phases of a step
     _collect(_spawn(n, steps, "yade", True, 1, 1, profile=prof))
     _write(out, rows, notes)
     return 0

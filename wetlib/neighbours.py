@@ -44,6 +44,15 @@ class Walls:
         self.points += self.velocities * dt
 
 
+def pair_sum(i, j, on_i, on_j, size):
+    """(size, 3) sums of on_i[k] at i[k] and on_j[k] at j[k] (forces and torques per body)."""
+    idx = np.concatenate([i, j])
+    out = np.empty((size, 3))
+    for k in range(3):
+        out[:, k] = np.bincount(idx, np.concatenate([on_i[:, k], on_j[:, k]]), minlength=size)
+    return out
+
+
 def minimum_image(d, period_y):
     """Shortest periodic image of separation vectors along y (in place)."""
     if period_y:
@@ -179,10 +188,10 @@ class PairGeometry:
     delta: np.ndarray     # gap, negative = overlap
     n: np.ndarray         # unit normal from i to j
     branch: np.ndarray    # l: x_j - x_i, or centre-to-contact-point for a wall
-    ci: np.ndarray        # centre of i -> contact point
-    cj: np.ndarray        # centre of j -> contact point (zero for walls)
+    ci: np.ndarray        # centre of i -> contact point (None in the normal-only form)
+    cj: np.ndarray        # centre of j -> contact point (zero for walls; None normal-only)
     vn: np.ndarray        # (v_j - v_i).n at the contact point, negative = approaching
-    vt: np.ndarray        # tangential relative velocity of j w.r.t. i at the contact point
+    vt: np.ndarray        # tangential relative velocity of j w.r.t. i (None normal-only)
 
 
 def pair_geometry(i, j, pos, vel, angvel, radii, walls: Walls, period_y=None, need_tangential=True):
@@ -211,15 +220,47 @@ def pair_geometry(i, j, pos, vel, angvel, radii, walls: Walls, period_y=None, ne
         vj = vj.copy()
         vj[is_wall] = walls.velocities[w]
     # contact point: mid-overlap between spheres, on the plane for a wall (both as YADE's ScGeom)
+    vrel = vj - vel[i]
+    any_wall = bool(is_wall.any())
+    if not need_tangential:
+        # normal forces only (the liquid engine): no contact points, no tangential velocity
+        branch = d
+        if any_wall:
+            branch = d.copy()
+            branch[is_wall] = (Ri[is_wall] + delta[is_wall])[:, None] * n[is_wall]
+        vn = np.einsum("ij,ij->i", vrel, n)
+        return PairGeometry(i, j, Ri, Rj, delta, n, branch, None, None, vn, None)
     ci = (Ri + np.where(is_wall, delta, 0.5 * delta))[:, None] * n
     cj = ci - d
-    if is_wall.any():
+    if any_wall:
         cj[is_wall] = 0.0
     branch = np.where(is_wall[:, None], ci, d)
-    vrel = vj - vel[i]
-    if need_tangential and angvel is not None:
+    if angvel is not None:
         wjv = np.where(is_wall[:, None], 0.0, angvel[jp])
         vrel = vrel + cross(wjv, cj) - cross(angvel[i], ci)
     vn = np.einsum("ij,ij->i", vrel, n)
     vt = vrel - vn[:, None] * n
     return PairGeometry(i, j, Ri, Rj, delta, n, branch, ci, cj, vn, vt)
+
+
+def contact_kinematics(g: PairGeometry, c, vel, angvel, walls: Walls, n_particles):
+    """Contact points and tangential relative velocity of the pairs c (indices into g).
+
+    Contact point as in YADE's ScGeom: mid-overlap between spheres, on the plane for a wall.
+    """
+    i, j = g.i[c], g.j[c]
+    n, delta, Ri = g.n[c], g.delta[c], g.Ri[c]
+    wall = j >= n_particles
+    jp = np.where(wall, 0, j)
+    ci = (Ri + np.where(wall, delta, 0.5 * delta))[:, None] * n
+    cj = ci - g.branch[c]
+    vj = vel[jp]
+    wj = angvel[jp]
+    if wall.any():
+        cj[wall] = 0.0
+        vj = vj.copy()
+        vj[wall] = walls.velocities[j[wall] - n_particles]
+        wj = np.where(wall[:, None], 0.0, wj)
+    vrel = vj + cross(wj, cj) - vel[i] - cross(angvel[i], ci)
+    vt = vrel - np.einsum("ij,ij->i", vrel, n)[:, None] * n
+    return ci, cj, vt

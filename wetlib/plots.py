@@ -100,18 +100,28 @@ def column_snapshots(run_dir, meta, snaps):
     fixed = snaps["fixed"]
     radii = snaps["radii"]
     vmax = max(float(np.max(np.linalg.norm(snaps[f"vel_{t}"][~fixed], axis=1))) for t in tags) or 1.0
-    fig, axes = plt.subplots(len(tags), 1, figsize=(7, 1.4 * len(tags)), sharex=True)
-    for ax, t in zip(np.atleast_1d(axes), tags):
+    x_hi = max(float(np.max(snaps[f"pos_{t}"][~fixed, 0] + radii[~fixed])) for t in tags)
+    z_hi = max(float(np.max(snaps[f"pos_{t}"][~fixed, 2] + radii[~fixed])) for t in tags)
+    ncol = 3
+    nrow = int(np.ceil(len(tags) / ncol))
+    xw = 1e3 * x_hi * 1.1 + 2.0
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 3.2 * nrow * (z_hi * 1e3 + 2) / xw + 0.8),
+                             sharex=True, sharey=True, squeeze=False)
+    for ax, t in zip(axes.ravel(), tags):
         pos, vel = snaps[f"pos_{t}"], snaps[f"vel_{t}"]
         sp = np.linalg.norm(vel, axis=1)
         ax.scatter(pos[fixed, 0] * 1e3, pos[fixed, 2] * 1e3, s=2, c="0.6")
-        sc = ax.scatter(pos[~fixed, 0] * 1e3, pos[~fixed, 2] * 1e3, s=(radii[~fixed] * 1e3 * 4) ** 2,
-                        c=sp[~fixed], cmap="viridis", vmin=0, vmax=vmax)
+        sc = ax.scatter(pos[~fixed, 0] * 1e3, pos[~fixed, 2] * 1e3, s=6, c=sp[~fixed],
+                        cmap="viridis", vmin=0, vmax=vmax)
         ax.set_aspect("equal")
+        ax.set_title(f"t = {float(snaps[f'time_{t}']) * 1e3:.0f} ms", fontsize=8)
+    for ax in axes.ravel()[len(tags):]:
+        ax.set_visible(False)
+    axes[0, 0].set_xlim(-1.0, xw)     # the grains, not the whole bed
+    for ax in axes[:, 0]:
         ax.set_ylabel("z (mm)")
-        ax.text(0.99, 0.8, f"t = {float(snaps[f'time_{t}']) * 1e3:.0f} ms", transform=ax.transAxes,
-                ha="right", fontsize=8)
-    np.atleast_1d(axes)[-1].set_xlabel("x (mm)")
+    for ax in axes[-1, :]:
+        ax.set_xlabel("x (mm)")
     fig.colorbar(sc, ax=axes, label="speed (m/s)", shrink=0.8)
     fig.suptitle(f"column collapse, {_label(meta)}", fontsize=9)
     _save(fig, os.path.join(run_dir, "snapshots.png"))

@@ -14,7 +14,8 @@ import numpy as np
 
 from .bridges import LiquidBridges
 from .forces import cross, normal_contact_force, rotate_spring, tangential_force
-from .neighbours import PairTable, VerletList, Walls, pair_geometry
+from .neighbours import (PairTable, VerletList, Walls, contact_kinematics, pair_geometry,
+                         pair_sum)
 from .params import Params
 from .timestep import check_timestep, critical_timesteps, sphere_mass
 
@@ -92,8 +93,9 @@ class ReferenceEngine:
         self.angvel[:] = 0.0
 
     def geometry(self):
-        return pair_geometry(self.verlet.i, self.verlet.j, self.pos, self.vel, self.angvel,
-                             self.radii, self.walls, self.period_y)
+        """Normal kinematics of every candidate pair (no contact points: see step)."""
+        return pair_geometry(self.verlet.i, self.verlet.j, self.pos, self.vel, None,
+                             self.radii, self.walls, self.period_y, need_tangential=False)
 
     def wet(self):
         """Switch the liquid on: bridges on the pairs in contact now."""
@@ -110,54 +112,68 @@ class ReferenceEngine:
     # ------------------------------------------------------------------- step
     def step(self):
         mat, num = self.p.material, self.p.numerics
-        dt = self.dt
+        dt, n = self.dt, self.n
         if self.verlet.needs_rebuild(self.pos, self.walls):
             self._rebuild()
-        g = self.geometry()
-        i, j = g.i, g.j
-        contact = g.delta <= 0      # as YADE's law (see normal_contact_force)
-        fn = normal_contact_force(g.delta, g.vn, mat.kn, mat.gamma_n, num.clip_normal)
-        is_wall = j >= self.n
-        jp = np.where(is_wall, 0, j)
-        wj = np.where(is_wall[:, None], 0.0, self.angvel[jp])
-        u = rotate_spring(self.contacts["u"], self.contacts["n_prev"], g.n, self.angvel[i], wj, dt)
-        ft, u = tangential_force(u, g.vt, fn, mat.kt, mat.gamma_t, mat.mu, dt, num.coulomb)
-        ft[~contact] = 0.0
-        u[~contact] = 0.0
+        g = self.geometry()              # every candidate pair: gap, normal, normal velocity
+        c = np.nonzero(g.delta <= 0)[0]  # contacts, as YADE's law (see normal_contact_force)
+        ic, jc = g.i[c], g.j[c]
+        # contact law on the contacts only (a normal force has no torque: c_i is along n)
+        ci, cj, vt = contact_kinematics(g, c, self.vel, self.angvel, self.walls, n)
+        wall_c = jc >= n
+        wj = np.where(wall_c[:, None], 0.0, self.angvel[np.where(wall_c, 0, jc)])
+        fn_c = normal_contact_force(g.delta[c], g.vn[c], mat.kn, mat.gamma_n, num.clip_normal)
+        u_c = rotate_spring(self.contacts["u"][c], self.contacts["n_prev"][c], g.n[c],
+                            self.angvel[ic], wj, dt)
+        ft, u_c = tangential_force(u_c, vt, fn_c, mat.kt, mat.gamma_t, mat.mu, dt, num.coulomb)
+        u = np.zeros_like(self.contacts["u"])
+        u[c] = u_c
         self.contacts["u"] = u
         self.contacts["n_prev"] = g.n
+        fn = np.zeros(len(g.delta))
+        fn[c] = fn_c
         F = fn
         fc = fv = None
         if self.bridges is not None:
             fc, fv = self.bridges.forces(g)
             F = fn + fc + fv
-        fj = F[:, None] * g.n + ft
-        M = self.n + len(self.walls)
-        idx = np.concatenate([i, j])
-        force = np.empty((M, 3))
-        torque = np.empty((M, 3))
-        ti = cross(g.ci, -fj)
-        tj = cross(g.cj, fj)
-        for k in range(3):
-            force[:, k] = np.bincount(idx, np.concatenate([-fj[:, k], fj[:, k]]), minlength=M)
-            torque[:, k] = np.bincount(idx, np.concatenate([ti[:, k], tj[:, k]]), minlength=M)
-        self.wall_force = force[self.n:]
-        self.last = dict(g=g, contact=contact, fn=fn, ft=ft, fc=fc, fv=fv)
+        fj = F[:, None] * g.n
+        fj[c] += ft
+        M = n + len(self.walls)
+        force = pair_sum(g.i, g.j, -fj, fj, M)
+        torque = pair_sum(ic, jc, cross(ci, -ft), cross(cj, ft), M)
+        self.wall_force = force[n:]
+        self.last = dict(g=g, c=c, fn=fn, ft=ft, fc=fc, fv=fv)
         # leapfrog, as NewtonIntegrator with damping 0
         if self.external_force is not None:
-            force[:self.n] += self.external_force
+            force[:n] += self.external_force
         if self.body_force is not None:
-            force[:self.n] += self.body_force(self)
-        self.vel += (force[:self.n] * self.inv_m[:, None] + self.g_mobile) * dt
-        self.angvel += torque[:self.n] * self.inv_I[:, None] * dt
+            force[:n] += self.body_force(self)
+        self.vel += (force[:n] * self.inv_m[:, None] + self.g_mobile) * dt
+        self.angvel += torque[:n] * self.inv_I[:, None] * dt
         self.pos += self.vel * dt
         if self.track_energy:
-            self._account(g, jp, is_wall, contact, fn, ft, u, fc, fv, fj)
+            self._account(g, c, ci, cj, vt, fn_c, ft, u_c, fc, fv, fj)
         self.walls.advance(dt)
         self.time += dt
         self.step_count += 1
 
-    def _account(self, g, jp, is_wall, contact, fn, ft, u, fc, fv, fj):
+    def _relative_velocity(self, i, j, ci=None, cj=None):
+        """v_j - v_i (at the contact points when ci, cj are given) from the current state."""
+        n = self.n
+        wall = j >= n
+        jp = np.where(wall, 0, j)
+        vj = self.vel[jp]
+        if wall.any():
+            vj = vj.copy()
+            vj[wall] = self.walls.velocities[j[wall] - n]
+        v = vj - self.vel[i]
+        if ci is not None:
+            wj = np.where(wall[:, None], 0.0, self.angvel[jp])
+            v = v + cross(wj, cj) - cross(self.angvel[i], ci)
+        return v
+
+    def _account(self, g, c, ci, cj, vt, fn_c, ft, u_c, fc, fv, fj):
         """Work and dissipation of each force term over this step (energy budget).
 
         Powers use the mean of the relative velocities before and after the
@@ -165,25 +181,24 @@ class ReferenceEngine:
         stores it, the kinetic-energy change over a step is then matched exactly.
         """
         dt, mat = self.dt, self.p.material
-        vj = np.where(is_wall[:, None], self.walls.velocities[np.where(is_wall, g.j - self.n, 0)]
-                      if len(self.walls) else 0.0, self.vel[jp])
-        wj = np.where(is_wall[:, None], 0.0, self.angvel[jp])
-        vrel = vj + cross(wj, g.cj) - self.vel[g.i] - cross(self.angvel[g.i], g.ci)
-        vn_new = np.einsum("ij,ij->i", vrel, g.n)
-        vn = 0.5 * (g.vn + vn_new)
-        vt = 0.5 * (g.vt + vrel - vn_new[:, None] * g.n)
         e = self.energy
-        f_dash = np.where(contact, fn - mat.kn * (-g.delta), 0.0)
-        e["D_normal"] += -dt * float(f_dash @ vn)
-        E_t = 0.5 * mat.kt * float(np.einsum("ij,ij->", u, u))
-        e["D_tangential"] += -dt * float(np.einsum("ij,ij->", ft, vt)) - (E_t - self._E_t_spring)
+        vn = 0.5 * (g.vn + np.einsum("ij,ij->i", self._relative_velocity(g.i, g.j), g.n))
+        vrel_c = self._relative_velocity(g.i[c], g.j[c], ci, cj)
+        nc = g.n[c]
+        vt_new = vrel_c - np.einsum("ij,ij->i", vrel_c, nc)[:, None] * nc
+        vt_mid = 0.5 * (vt + vt_new)
+        f_dash = fn_c - mat.kn * (-g.delta[c])
+        e["D_normal"] += -dt * float(f_dash @ vn[c])
+        E_t = 0.5 * mat.kt * float(np.einsum("ij,ij->", u_c, u_c))
+        e["D_tangential"] += -dt * float(np.einsum("ij,ij->", ft, vt_mid)) - (E_t - self._E_t_spring)
         self._E_t_spring = E_t
         if fc is not None:
             e["W_capillary"] += dt * float(fc @ vn)
             e["D_lubrication"] += -dt * float(fv @ vn)
-        if is_wall.any():
-            wv = self.walls.velocities[g.j[is_wall] - self.n]
-            e["W_walls"] += -dt * float(np.einsum("ij,ij->", fj[is_wall], wv))
+        wall = g.j >= self.n
+        if wall.any():
+            wv = self.walls.velocities[g.j[wall] - self.n]
+            e["W_walls"] += -dt * float(np.einsum("ij,ij->", fj[wall], wv))
 
     # --------------------------------------------------------------- measures
     def energies(self):

@@ -4,7 +4,7 @@ The run is written into a temporary sibling directory and renamed into place
 only when it has finished: a failed or interrupted run leaves nothing that
 looks complete, and an existing result is replaced only by a finished one.
 Contents: params.json (parameters, derived quantities, critical dt, versions,
-git commit, backend), timeseries.csv, summary.json, snapshots.npz.
+git commit, backend), timeseries.csv, summary.json, snapshots.npz, vtk/ (ParaView).
 """
 from __future__ import annotations
 
@@ -137,6 +137,43 @@ def row_measures(spec: SceneSpec, be, volume_fixed=None):
     return row
 
 
+class EnergyGuard:
+    """Stop a run whose kinetic energy outgrows every source of it by blowup_factor.
+
+    Sources: the initial kinetic energy, the potential energy released so far, the work
+    the moving walls can have done (|F . v| dt summed over rows) and the capillary energy
+    stored in the initial bridges (xi R_max d_rupt each, an upper bound on their pull).
+    A stable run stays far below; an unstable one grows exponentially past it within a
+    few rows.
+    """
+
+    def __init__(self, spec: SceneSpec, be, first_row):
+        self.factor = spec.params.numerics.blowup_factor
+        self.spec, self.be = spec, be
+        self.E_k0, self.E_p0 = first_row["E_k"], first_row["E_p"]
+        R = float(np.max(spec.radii))
+        d_rupt = 0.0 if be.V_b0 is None else float(rupture_distance(be.V_b0, spec.params.liquid.theta))
+        self.E_cap = be.n_bridges() * spec.params.liquid.xi * R * (d_rupt + R)
+        self.W_walls = 0.0
+        self.scale_floor = 1e-3 * float(np.sum(spec.params.material.rho * 4 / 3 * math.pi
+                                              * spec.radii[~spec.fixed] ** 3)) * 1e-2 ** 2
+
+    def check(self, row, dt_row):
+        wf = self.be.wall_forces()
+        for w, ws in enumerate(self.spec.walls):
+            if len(wf):
+                self.W_walls += abs(float(np.dot(wf[w], ws.velocity))) * dt_row
+        bound = (self.E_k0 + max(0.0, self.E_p0 - row["E_p"]) + self.W_walls + self.E_cap
+                 + self.scale_floor)
+        if not math.isfinite(row["E_k"]) or row["E_k"] > self.factor * bound:
+            from .reference import BlowUp
+            rep = self.be.dt_report
+            raise BlowUp(f"kinetic energy {row['E_k']:.3e} J exceeds {self.factor:g} x its sources "
+                         f"({bound:.3e} J) at step {row['step']:.0f} (t = {row['time']:.4e} s): "
+                         f"dt = {rep.dt:.3e} s is {rep.dt / rep.critical:.2f} x the critical step of "
+                         f"the '{rep.limiting}' term ({rep.critical:.3e} s); reduce dt")
+
+
 def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=None,
               n_snapshots=6, extra_meta=None):
     """Run the scene; return the summary dict. Writes out_dir atomically."""
@@ -159,6 +196,7 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
             meta.update(extra_meta)
         write_json(os.path.join(tmp, "params.json"), meta)
         rows = [row_measures(spec, be)]
+        guard = EnergyGuard(spec, be, rows[0])
         snap_at = set(np.linspace(0, n_rows, n_snapshots).round().astype(int).tolist())
         focus = None
         if spec.focus_time is not None:
@@ -171,6 +209,7 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
         for r in range(1, n_rows + 1):
             be.advance(k_out)
             rows.append(row_measures(spec, be))
+            guard.check(rows[-1], k_out * dt)
             if r in snap_at:
                 _snapshot(snaps, r, be)
             if prog:
@@ -180,6 +219,7 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
         if focus is not None:
             snaps["focus_row"] = np.array(focus)
         np.savez(os.path.join(tmp, "snapshots.npz"), **snaps)
+        _write_vtk(os.path.join(tmp, "vtk"), snaps)
         summary = summarize(spec, rows)
         summary.update({"wall_s": wall, "n_steps": total, "backend": backend,
                         "particle_steps_per_s": spec.n_mobile * total / wall})
@@ -211,6 +251,15 @@ def _snapshot(snaps, r, be):
     if "radii" not in snaps:
         snaps["radii"] = radii
         snaps["fixed"] = fixed
+
+
+def _write_vtk(folder, snaps):
+    from .vtk import write_points
+    os.makedirs(folder)
+    for key in sorted(k for k in snaps if k.startswith("pos_")):
+        tag = key[len("pos_"):]
+        write_points(os.path.join(folder, f"snap_{tag}.vtk"), snaps[key], snaps["radii"],
+                     snaps[f"vel_{tag}"], snaps["fixed"], float(snaps[f"time_{tag}"]))
 
 
 def _write_csv(path, rows):

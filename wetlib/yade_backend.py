@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 
 import numpy as np
 
 from .bridges import LiquidBridges
-from .neighbours import VerletList, pair_geometry
+from .neighbours import VerletList, pair_geometry, pair_sum
 from .backends import walls_of
 from .scenes import SceneSpec
 from .timestep import check_timestep, critical_timesteps
@@ -25,6 +26,7 @@ from .yade_env import import_yade
 
 yade = import_yade()
 from yade import O, Vector3, utils  # noqa: E402
+from yade import _utils as _yu  # noqa: E402
 from yade import wrapper as yw  # noqa: E402
 
 
@@ -71,12 +73,30 @@ class LiquidEngine:
                                  spec.period_y,
                                  pair_filter=lambda i, j: ~(fixed[i] & fixed[np.minimum(j, n - 1)] & (j < n)))
         self.held = np.zeros(0, dtype=np.int64)   # bodies holding a permanent bridge force
+        self.prev = None                          # (iteration, positions) of the last call
+        self.timers = None                        # dict phase -> seconds, when profiling
         self.last = None
         self.calls = 0
 
+    def _positions(self):
+        """Positions of the n spheres: YADE's C++ coordsAndDisplacements, one call per axis
+        (2.5x faster than reading Vector3s; the spheres are bodies 0..n-1)."""
+        return np.array([_yu.coordsAndDisplacements(ax)[0] for ax in range(3)]).T[:self.n]
+
+    def _velocities(self, pos):
+        """v(t - dt/2) = (x(t) - x(t - dt)) / dt: exact for YADE's leapfrog up to round-off
+        (~1e-11 m/s), and a bulk read; with k > 1 it is the mean velocity over k steps."""
+        it = O.iter
+        if self.prev is not None and it > self.prev[0]:
+            vel = (pos - self.prev[1]) / (O.dt * (it - self.prev[0]))
+        else:
+            vel = _gather([s.vel for s in self.states], self.n)
+        self.prev = (it, pos)
+        return vel
+
     def _geometry(self):
-        pos = _gather([s.pos for s in self.states], self.n)
-        vel = _gather([s.vel for s in self.states], self.n) if self.need_vel else np.zeros_like(pos)
+        pos = self._positions()
+        vel = self._velocities(pos) if self.need_vel else np.zeros_like(pos)
         self.walls.points = self.walls0 + self.walls.velocities * O.time
         if self.verlet.update(pos, self.walls):
             self.bridges.on_rebuild(self.verlet.keys(self.n, len(self.walls)))
@@ -89,22 +109,32 @@ class LiquidEngine:
         self.verlet.reach = max(self.verlet.reach, self.bridges.d_rupt_max())
         self.verlet.ref_pos = None          # force a rebuild with the bridge reach
 
+    def _tick(self, phase, t0):
+        """Accumulate the time of one phase when profiling (self.timers is a dict)."""
+        if self.timers is not None:
+            t = time.perf_counter()
+            self.timers[phase] = self.timers.get(phase, 0.0) + t - t0
+            return t
+        return t0
+
     def __call__(self):
-        if O.iter % self.every:
-            return
+        # YADE's PyRunner calls this every k-th step (iterPeriod = k)
         self.calls += 1
+        t = time.perf_counter() if self.timers is not None else 0.0
         g = self._geometry()
+        t = self._tick("gather + neighbours + geometry", t)
         fc, fv = self.bridges.forces(g)
-        F = fc + fv
-        fj = F[:, None] * g.n
-        M = self.n + len(self.walls)
-        idx = np.concatenate([g.i, g.j])
-        tot = np.empty((M, 3))
-        for k in range(3):
-            tot[:, k] = np.bincount(idx, np.concatenate([-fj[:, k], fj[:, k]]), minlength=M)
+        t = self._tick("bridge life cycle + force law", t)
+        fj = (fc + fv)[:, None] * g.n
+        tot = pair_sum(g.i, g.j, -fj, fj, self.n + len(self.walls))
         self.last = dict(g=g, fc=fc, fv=fv, alive=self.bridges.table["alive"].copy())
         self.wall_force = tot[self.n:]
         body = np.nonzero(np.any(tot[:self.n] != 0.0, axis=1))[0]
+        t = self._tick("sum per body", t)
+        self._apply(body, tot)
+        self._tick("O.forces calls", t)
+
+    def _apply(self, body, tot):
         if self.every == 1:
             addF = O.forces.addF
             for b, f in zip(body.tolist(), tot[body].tolist()):
@@ -174,8 +204,9 @@ class YadeBackend:
         if spec.wet:
             self.liquid = LiquidEngine(spec, self.states, self.delta0)
             main._wetlib_liquid_engine = self.liquid
-            engines.append(yw.PyRunner(command="_wetlib_liquid_engine()", iterPeriod=1,
-                                       initRun=True))
+            # every k-th step only: a PyRunner that returned early would still cost ~0.1 ms a step
+            engines.append(yw.PyRunner(command="_wetlib_liquid_engine()",
+                                       iterPeriod=int(p.numerics.bridge_every), initRun=True))
         self.newton = yw.NewtonIntegrator(damping=0.0, gravity=tuple(spec.gravity))
         self.engines = engines + [self.newton]
         O.engines = self.engines

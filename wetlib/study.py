@@ -1,0 +1,255 @@
+"""Parameter sweeps: studies/<name>.csv holds one row a run; the Makefile makes one target a row.
+
+    python3 -m wetlib.study sync NAME [--quick]      # write changed row files, print row ids
+    python3 -m wetlib.study run NAME ID [--backend B] [--quick]
+    python3 -m wetlib.study figure NAME [--quick]
+
+A row's file (results/studies[_quick]/NAME/rows/ID.json) is rewritten only when its content
+changes, so make re-runs exactly the rows that changed and rebuilds the figures after them.
+Empty cells take the study's defaults; `backend_override` pins a row to one backend (the
+cross-backend rows).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# scene, defaults at study size, defaults at QUICK=1, the numerics
+STUDIES = {
+    "compression": ("compression", dict(n=1000, wall_speed=0.05, strain=0.3),
+                    dict(n=100, wall_speed=0.1, strain=0.2), dict(dt=8e-8)),
+    "impact": ("impact", dict(n=1000), dict(n=100), dict(dt=8e-8)),
+    "collapse": ("column", dict(n=3000, width_y=5e-3), dict(n=200, duration=0.06),
+                 dict(dt=1.5e-7)),
+}
+SCENE_KEYS = {"wall_speed", "strain", "speed", "aspect", "duration", "n", "width_y"}
+LIQUID_KEYS = {"gamma_s", "eta"}
+
+
+def out_dir(name, quick):
+    return os.path.join(ROOT, "results", "studies_quick" if quick else "studies", name)
+
+
+def read_rows(name, quick):
+    scene, full, small, numerics = STUDIES[name]
+    rows = {}
+    with open(os.path.join(ROOT, "studies", f"{name}.csv")) as f:
+        for r in csv.DictReader(f):
+            kw = dict(small if quick else full)
+            liquid = {}
+            for k, v in r.items():
+                if k in ("id", "backend_override") or v in ("", None):
+                    continue
+                (liquid if k in LIQUID_KEYS else kw)[k] = float(v)
+            if "n" in kw:
+                kw["n"] = int(kw["n"])
+            rows[r["id"]] = {"scene": scene, "scene_kwargs": kw, "liquid": liquid,
+                             "numerics": numerics, "backend": r.get("backend_override") or None}
+    return rows
+
+
+def sync(name, quick):
+    d = os.path.join(out_dir(name, quick), "rows")
+    os.makedirs(d, exist_ok=True)
+    rows = read_rows(name, quick)
+    for rid, row in rows.items():
+        path = os.path.join(d, f"{rid}.json")
+        text = json.dumps(row, indent=1, sort_keys=True)
+        if not os.path.exists(path) or open(path).read() != text:
+            with open(path + ".tmp", "w") as f:
+                f.write(text)
+            os.replace(path + ".tmp", path)
+    print(" ".join(rows))
+
+
+def run(name, rid, backend, quick):
+    from . import scenes
+    from .params import Liquid, Numerics, Params
+    from .plots import plot_run
+    from .runner import run_scene
+    row = json.load(open(os.path.join(out_dir(name, quick), "rows", f"{rid}.json")))
+    params = Params(liquid=Liquid(**row["liquid"]), numerics=Numerics(**row["numerics"]))
+    spec = scenes.SCENES[row["scene"]](params, **row["scene_kwargs"])
+    be = row["backend"] or backend
+    d = os.path.join(out_dir(name, quick), rid)
+    run_scene(spec, be, d, extra_meta={"study": name, "row": rid, "quick": quick})
+    plot_run(d)
+
+
+# ------------------------------------------------------------------ figures and tables
+def _load(name, quick):
+    import pandas as pd
+    base = out_dir(name, quick)
+    runs = {}
+    for rid, row in read_rows(name, quick).items():
+        d = os.path.join(base, rid)
+        if os.path.exists(os.path.join(d, "summary.json")):
+            runs[rid] = dict(row=row, summary=json.load(open(os.path.join(d, "summary.json"))),
+                             meta=json.load(open(os.path.join(d, "params.json"))),
+                             ts=pd.read_csv(os.path.join(d, "timeseries.csv")))
+    return base, runs
+
+
+def _smooth(y):
+    import pandas as pd
+    return pd.Series(y).rolling(max(1, len(y) // 25), center=True, min_periods=1).mean()
+
+
+def _table(base, name, runs, extra=None):
+    keys = ["peak_sigma_zz", "plateau_sigma_zz", "time_to_failure", "bridges_initial",
+            "bridges_lost", "final_runout", "final_height_over_H0", "peak_E_cx_over_Ep0",
+            "peak_E_cz_over_Ep0", "final_n_fragments", "wall_s"]
+    rows = []
+    for rid, r in runs.items():
+        rec = {"id": rid, "backend": r["meta"]["backend"], **r["row"]["liquid"],
+               **r["row"]["scene_kwargs"]}
+        rec.update({k: r["summary"].get(k) for k in keys if k in r["summary"]})
+        rec.update((extra or {}).get(rid, {}))
+        rows.append(rec)
+    import pandas as pd
+    df = pd.DataFrame(rows)
+    df.to_csv(os.path.join(base, f"{name}_summary.csv.tmp"), index=False)
+    os.replace(os.path.join(base, f"{name}_summary.csv.tmp"), os.path.join(base, f"{name}_summary.csv"))
+    return df
+
+
+def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time (ms)", norm=None):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for rid in ids:
+        if rid not in runs:
+            continue
+        ts = runs[rid]["ts"]
+        y = ts[col] / (norm(ts) if norm else 1.0)
+        lab = ", ".join(f"{k} = {v:g}" for k, v in runs[rid]["row"]["liquid"].items()) or "default"
+        ax.plot(ts["time"] * xscale, _smooth(y), label=f"{lab} ({runs[rid]['meta']['backend']})")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    fig.savefig(os.path.join(base, fname), dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _backend_pair(runs, twin, ref, col):
+    """Relative L2 difference of a curve between the YADE row and its reference twin."""
+    import numpy as np
+    if twin not in runs or ref not in runs:
+        return None
+    a, b = runs[twin]["ts"], runs[ref]["ts"]
+    n = min(len(a), len(b))
+    ya, yb = _smooth(a[col][:n]).to_numpy(), _smooth(b[col][:n]).to_numpy()
+    return float(np.linalg.norm(ya - yb) / max(np.linalg.norm(yb), 1e-300))
+
+
+def figure(name, quick):
+    base, runs = _load(name, quick)
+    if not runs:
+        print(f"no finished rows in {base}", file=sys.stderr)
+        return 1
+    gam = [r for r in runs if runs[r]["row"]["backend"] is None]
+    if name == "compression":
+        ids = [r for r in ("dry", "g010", "g025", "g050", "g072") if r in gam]
+        _curves(base, "fig2_compression_stress.png", runs, ids, "sigma_zz",
+                "mean vertical stress sigma_zz (Pa), running mean",
+                "Fig. 2: diametrical compression, for each surface tension")
+        extra = {}
+        for rid in ids:
+            s = runs[rid]["summary"]
+            sr = runs[rid]["meta"]["derived"]["scene"]["rumpf_stress"]
+            if sr > 0:
+                extra[rid] = {"rumpf_stress": sr, "peak_over_rumpf": s["peak_sigma_zz"] / sr,
+                              "plateau_over_rumpf": s["plateau_sigma_zz"] / sr}
+        diff = _backend_pair(runs, "g072", "g072_ref", "sigma_zz")
+        if diff is not None:
+            extra.setdefault("g072_ref", {})["rel_L2_vs_twin"] = diff
+            _curves(base, "compression_backends.png", runs, ["g072", "g072_ref"], "sigma_zz",
+                    "sigma_zz (Pa), running mean", f"YADE vs reference, water: rel. L2 difference {diff:.2%}")
+        _table(base, name, runs, extra)
+    elif name == "impact":
+        ids = [r for r in ("dry_v1", "g010_v1", "g025_v1", "g050_v1", "g072_v1") if r in gam]
+        _curves(base, "fig4_impact_stress.png", runs, ids, "sigma_zz",
+                "mean vertical stress sigma_zz (Pa), running mean",
+                "Fig. 4: impact at 1 m/s, for each surface tension")
+        _curves(base, "impact_speed_stress.png", runs,
+                [r for r in ("g072_v05", "g072_v1", "g072_v2", "g072_v4") if r in gam], "sigma_zz",
+                "sigma_zz (Pa), running mean", "impact of a water-wet aggregate: impact speeds 0.5-4 m/s")
+        extra = {}
+        diff = _backend_pair(runs, "g072_v1", "g072_v1_ref", "sigma_zz")
+        if diff is not None:
+            extra["g072_v1_ref"] = {"rel_L2_vs_twin": diff}
+        _table(base, name, runs, extra)
+    elif name == "collapse":
+        ids = [r for r in ("dry_a2", "g010_a2", "g025_a2", "g050_a2", "g072_a2") if r in gam]
+        ep0 = lambda ts: ts["E_p"].iloc[0]
+        _curves(base, "fig6a_collapse_Ecx.png", runs, ids, "E_cx", "E_cx / E_p0 (-)",
+                "Fig. 6a: horizontal kinetic energy, column a = 2", xscale=1, xlabel="time (s)", norm=ep0)
+        _curves(base, "fig6b_collapse_Ecz.png", runs, ids, "E_cz", "E_cz / E_p0 (-)",
+                "Fig. 6b: vertical kinetic energy, column a = 2", xscale=1, xlabel="time (s)", norm=ep0)
+        _curves(base, "collapse_viscosity_Ecx.png", runs,
+                [r for r in ("g010_a2", "g010_a2_eta01", "g010_a2_eta1") if r in gam], "E_cx",
+                "E_cx / E_p0 (-)", "collapse with gamma_s = 0.01 N/m: liquid viscosity",
+                xscale=1, xlabel="time (s)", norm=ep0)
+        _lube_plot(base, runs)
+        extra = {}
+        diff = _backend_pair(runs, "dry_a2", "dry_a2_ref", "E_cx")
+        if diff is not None:
+            extra["dry_a2_ref"] = {"rel_L2_vs_twin": diff}
+        _table(base, name, runs, extra)
+    print(f"figures and tables in {base}")
+    return 0
+
+
+def _lube_plot(base, runs):
+    """Dry runout against aspect ratio beside Lube et al. (2005) planar scaling."""
+    import numpy as np
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    pts = [(r["meta"]["derived"]["scene"]["aspect_ratio"], r["summary"]["final_runout"])
+           for rid, r in runs.items() if rid.startswith("dry_a") and r["row"]["backend"] is None]
+    if len(pts) < 2:
+        return
+    a = np.linspace(0.5, 5, 100)
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.plot(a, np.where(a < 1.8, 1.2 * a, 1.2 * 1.8 ** (1 / 3) * a ** (2 / 3)), "k--",
+            label="Lube et al. 2005: 1.2 a (a < 1.8), ~a^(2/3) above")
+    ax.plot(*zip(*sorted(pts)), "o", label="this model, dry")
+    ax.set_xlabel("aspect ratio a = H0 / L0 (-)")
+    ax.set_ylabel("runout (L_inf - L0) / L0 (-)")
+    ax.set_title("dry column collapse against the planar scaling", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.savefig(os.path.join(base, "collapse_runout_scaling.png"), dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python3 -m wetlib.study", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("cmd", choices=["sync", "run", "figure"])
+    ap.add_argument("name", choices=sorted(STUDIES))
+    ap.add_argument("row", nargs="?")
+    ap.add_argument("--backend", default="yade", choices=["yade", "reference"])
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args(argv)
+    if a.cmd == "sync":
+        sync(a.name, a.quick)
+        return 0
+    if a.cmd == "run":
+        if not a.row:
+            ap.error("run needs a row id")
+        run(a.name, a.row, a.backend, a.quick)
+        return 0
+    return figure(a.name, a.quick)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
