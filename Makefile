@@ -9,12 +9,13 @@ QFLAG   := $(if $(filter 1,$(QUICK)),--quick,)
 SDIR    := results/$(if $(filter 1,$(QUICK)),studies_quick,studies)
 STUDIES := compression impact collapse
 
-.PHONY: setup test demo bench clean help $(addprefix study-,$(STUDIES)) studies
+.PHONY: setup test demo bench workprecision stability clean help $(addprefix study-,$(STUDIES)) studies
 
 help:
 	@echo "make demo   - set up, then run one small scene of each kind and draw its pictures"
 	@echo "make test   - set up, then run the test suite (smoke sizes, < 10 min)"
 	@echo "make bench  - throughput of both backends, written to results/bench/"
+	@echo "make workprecision / make stability - error against run time; stiff and extreme cases"
 	@echo "make setup  - install YADE and the Python packages from Debian (idempotent)"
 	@echo "make -j2 study-compression|study-impact|study-collapse [QUICK=1] [BACKEND=yade|reference]"
 
@@ -38,6 +39,12 @@ demo: setup
 
 bench: setup
 	$(PY) -m wetlib bench --out results/bench
+
+workprecision: setup
+	$(PY) -c "from wetlib.workprecision import workprecision; workprecision('results/workprecision')"
+
+stability: setup
+	$(PY) -c "from wetlib.stability import stability; stability('results/stability')"
 
 clean:
 	rm -rf $(STAMP) runs cache

@@ -1,5 +1,4 @@
 """YADE backend against the reference engine: same scheme, so agreement to round-off."""
-import math
 
 import numpy as np
 import pytest

@@ -7,7 +7,6 @@ simulation starts or any file is written.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 from .params import Liquid, Material, Numerics, ParameterError, Params

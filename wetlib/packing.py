@@ -123,9 +123,23 @@ class ColumnSpec:
             raise ParameterError(f"width_y = {self.width_y!r} is outside the allowed range [2 d_max, inf)")
 
 
+# the modules a packing's bits depend on: any change to them makes a new cache key
+_SOURCES = ("packing.py", "reference.py", "forces.py", "neighbours.py", "timestep.py", "params.py")
+
+
+def _code_hash():
+    h = hashlib.sha1()
+    here = os.path.dirname(os.path.abspath(__file__))
+    for name in _SOURCES:
+        with open(os.path.join(here, name), "rb") as f:
+            h.update(f.read())
+    return h.hexdigest()
+
+
 def _cached(kind, spec, build):
-    """Build once per spec; cache as .npz (atomic write) keyed by the spec's hash."""
-    key = hashlib.sha1(json.dumps([kind, asdict(spec)], sort_keys=True).encode()).hexdigest()[:12]
+    """Build once per spec and code version; cache as .npz (atomic write) keyed by their hash."""
+    key = hashlib.sha1(json.dumps([kind, asdict(spec), _code_hash()], sort_keys=True).encode()
+                       ).hexdigest()[:12]
     path = os.path.join(CACHE_DIR, f"{kind}_{key}.npz")
     if os.path.exists(path):
         with np.load(path) as z:

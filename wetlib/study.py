@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
 import sys
 
@@ -25,7 +24,7 @@ STUDIES = {
     "compression": ("compression", dict(n=1000, wall_speed=0.05, strain=0.3),
                     dict(n=100, wall_speed=0.1, strain=0.2), dict(dt=8e-8)),
     "impact": ("impact", dict(n=1000), dict(n=100), dict(dt=8e-8)),
-    "collapse": ("column", dict(n=3000, width_y=5e-3), dict(n=200, duration=0.06),
+    "collapse": ("column", dict(n=3000, width_y=5e-3), dict(n=200, duration=0.05),
                  dict(dt=1.5e-7)),
 }
 SCENE_KEYS = {"wall_speed", "strain", "speed", "aspect", "duration", "n", "width_y"}
@@ -200,9 +199,12 @@ def figure(name, quick):
                 xscale=1, xlabel="time (s)", norm=ep0)
         _lube_plot(base, runs)
         extra = {}
-        diff = _backend_pair(runs, "dry_a2", "dry_a2_ref", "E_cx")
+        diff = _backend_pair(runs, "dry_a2_yade", "dry_a2_ref", "E_cx")
         if diff is not None:
             extra["dry_a2_ref"] = {"rel_L2_vs_twin": diff}
+            _curves(base, "collapse_backends.png", runs, ["dry_a2_yade", "dry_a2_ref"], "E_cx",
+                    "E_cx / E_p0 (-)", f"dry column, YADE vs reference: rel. L2 difference {diff:.2%}",
+                    xscale=1, xlabel="time (s)", norm=ep0)
         _table(base, name, runs, extra)
     print(f"figures and tables in {base}")
     return 0

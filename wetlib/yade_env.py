@@ -17,7 +17,11 @@ class YadeMissing(ImportError):
 
 
 def import_yade():
-    """Return the yade module, or raise YadeMissing with what to do."""
+    """Return the yade module, or raise YadeMissing with what to do.
+
+    YADE's OpenMP threads: one per process unless OMP_NUM_THREADS says otherwise (set when
+    wetlib is imported, see wetlib/__init__.py).
+    """
     if YADE_PY_DIR not in sys.path:
         sys.path.insert(0, YADE_PY_DIR)
     try:
