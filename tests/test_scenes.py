@@ -1,5 +1,6 @@
 """Packings and the three scenes on both backends (smoke sizes), run outputs, CLI errors."""
 import json
+import math
 import os
 import subprocess
 import sys
@@ -57,7 +58,8 @@ def test_compression_run_directory_is_complete(backend, tmp_path):
     assert ts["n_bridges"].iloc[0] > 0
     # the plates push: the top wall feels a downward... i.e. the grains push it up
     assert ts["F_top_z"].iloc[1:].max() > 0
-    assert s["n_steps"] == round(spec.duration / 8e-8 / 250) * 250
+    # whole output intervals of 250 steps covering the duration
+    assert s["n_steps"] == math.ceil(spec.duration / 8e-8 / 250) * 250
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -131,7 +131,8 @@ def test_wet_aggregate_compression_stress_history_agrees():
     for name in ("reference", "yade"):
         be = make_backend(spec, name)
         rows[name] = []
-        for _ in range(40):
+        for k in range(40):
+            be.set_wall_speed_factor(min(1.0, (k + 0.5) / 10))     # the plate's ramp, as runs do
             be.advance(125)
             rows[name].append(row_measures(spec, be))
         be.close()

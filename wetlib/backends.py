@@ -27,6 +27,7 @@ class ReferenceBackend:
                                       fixed=spec.fixed, gravity=spec.gravity,
                                       period_y=spec.period_y, vel=spec.vel, z_ref=spec.z_ref)
         self.dt_report = self.engine.dt_report
+        self.base_wall_velocities = self.engine.walls.velocities.copy()
         self.delta0 = self.engine.delta0
         if spec.wet:
             self.engine.wet()
@@ -72,6 +73,10 @@ class ReferenceBackend:
 
     def wall_forces(self):
         return self.engine.wall_force
+
+    def set_wall_speed_factor(self, f):
+        """Moving walls at f x their nominal velocity (the compression plate's ramp)."""
+        self.engine.walls.velocities = f * self.base_wall_velocities
 
     def n_bridges(self):
         b = self.engine.bridges

@@ -38,7 +38,8 @@ PARAM_FLAGS = [
 SCENE_FLAGS = {
     "compression": [("--wall-speed", "wall_speed", float, "m/s", 0.05, "top plate speed"),
                     ("--strain", "strain", float, "-", 0.3, "final strain of the aggregate"),
-                    ("--gravity", "gravity", float, "m/s2", 0.0, "gravity (off: Bond number ~17)")],
+                    ("--gravity", "gravity", float, "m/s2", 0.0, "gravity (off: Bond number ~17)"),
+                    ("--ramp", "ramp", float, "-", 0.05, "fraction of the run over which the plate accelerates")],
     "impact": [("--speed", "speed", float, "m/s", 1.0, "initial downward speed"),
                ("--duration", "duration", float, "s", None, "simulated time (default: fall + 2 D/v)")],
     "column": [("--aspect", "aspect", float, "-", 2.0, "column aspect ratio H0/L0 aimed at"),

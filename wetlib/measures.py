@@ -10,6 +10,18 @@ from .packing import hull_volume
 PARTS = ("contact", "capillary", "viscous")
 
 
+def running_mean(y, n_rows=None):
+    """Centred running mean over 1/25 of the series (fewer points at the ends): the readable
+    stress curve, since single samples carry the grain-scale spikes of the inertial regime."""
+    y = np.asarray(y, dtype=float)
+    w = max(1, len(y) // 25) if n_rows is None else n_rows
+    c = np.concatenate([[0.0], np.cumsum(y)])
+    k = np.arange(len(y))
+    lo = np.maximum(0, k - w // 2)
+    hi = np.minimum(len(y), k - w // 2 + w)
+    return (c[hi] - c[lo]) / (hi - lo)
+
+
 def stress_tensor(inter, volume):
     """sigma = (1/V) sum_c f^c (x) l^c per part and in total (compression positive).
 

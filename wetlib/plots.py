@@ -12,6 +12,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
+from .measures import running_mean  # noqa: E402
+
 
 def _save(fig, path):
     tmp = path + ".tmp.png"
@@ -36,7 +38,7 @@ def plot_run(run_dir):
         # instantaneous samples carry grain-scale spikes: show them faintly, and a running
         # mean over 1/25 of the run that the eye can read
         w = max(1, len(ts) // 25)
-        smooth = lambda y: pd.Series(y).rolling(w, center=True, min_periods=1).mean()
+        smooth = running_mean
         ax.plot(t_ms, ts["sigma_zz"], color="0.8", lw=0.6, label="total (each sample)")
         ax.plot(t_ms, smooth(ts["sigma_zz"]), "k-", label=f"total (running mean of {w})")
         for part, style in (("contact", "--"), ("capillary", ":"), ("viscous", "-.")):

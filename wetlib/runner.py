@@ -207,6 +207,11 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
         prog = Progress(total, f"{spec.name}/{backend}") if progress else None
         t0 = time.perf_counter()
         for r in range(1, n_rows + 1):
+            if spec.wall_ramp_time > 0:
+                # piecewise-constant ramp, one value per output interval (the same on both
+                # backends): the interval's mid-time over the ramp time
+                t_mid = (r - 0.5) * k_out * dt
+                be.set_wall_speed_factor(min(1.0, t_mid / spec.wall_ramp_time))
             be.advance(k_out)
             rows.append(row_measures(spec, be))
             guard.check(rows[-1], k_out * dt)
@@ -280,7 +285,11 @@ def summarize(spec: SceneSpec, rows):
     t = np.array([r["time"] for r in rows])
     out = {"scene": spec.name, "final_time": float(t[-1])}
     if "sigma_zz" in rows[-1]:
-        s = np.array([r.get("sigma_zz", 0.0) for r in rows])
+        # from the running mean over 1/25 of the run (as plotted): single-sample spikes of the
+        # inertial regime would otherwise set the peak
+        raw = np.array([r.get("sigma_zz", 0.0) for r in rows])
+        s = measures.running_mean(raw)
+        out["peak_sigma_zz_raw"] = float(raw.max())
         k = int(np.argmax(s))
         out.update({"peak_sigma_zz": float(s[k]), "time_of_peak": float(t[k]),
                     "final_sigma_zz": float(s[-1])})

@@ -40,6 +40,7 @@ class SceneSpec:
     z_ref: float = 0.0                  # potential energy datum (the bed's top)
     stress_volume: str = "hull"         # V of eq. 5: convex hull of the mobile grains
     focus_time: float = None            # a snapshot is taken here too (force-chain picture)
+    wall_ramp_time: float = 0.0         # moving walls reach their speed linearly over this time
     info: dict = field(default_factory=dict)   # scene-level derived numbers for params.json
 
     def __post_init__(self):
@@ -68,12 +69,19 @@ def aggregate_packing(n, seed, params: Params):
                                                    kn=params.material.kn))
 
 
-def compression(params: Params, n=150, seed=0, wall_speed=0.2, strain=0.3, gravity=0.0,
-                output_dt=2e-5):
-    """Diametrical compression (paper 3.1.1): bottom plate fixed, top plate moving down."""
+def compression(params: Params, n=150, seed=0, wall_speed=0.05, strain=0.3, gravity=0.0,
+                ramp=0.05, output_dt=2e-5):
+    """Diametrical compression (paper 3.1.1): bottom plate fixed, top plate moving down.
+
+    The top plate accelerates uniformly to wall_speed over a fraction `ramp` of the run: a
+    plate started at full speed hits the first grain like a hammer (force v sqrt(k m), some
+    500 times the capillary force at 0.1 m/s), a spike that has nothing to do with strength.
+    """
     _positive("wall_speed", wall_speed)
     if not 0 < strain < 0.9:
         raise ParameterError(f"strain = {strain!r} is outside the allowed range (0, 0.9)")
+    if not 0 <= ramp < 1:
+        raise ParameterError(f"ramp = {ramp!r} is outside the allowed range [0, 1)")
     pk = aggregate_packing(n, seed, params)
     pos, radii = pk["pos"], pk["radii"]
     z_lo = float(np.min(pos[:, 2] - radii))
@@ -88,9 +96,11 @@ def compression(params: Params, n=150, seed=0, wall_speed=0.2, strain=0.3, gravi
     sig = info["rumpf_stress"]
     info["inertial_number"] = (wall_speed / D * 2 * float(radii.mean())
                                * math.sqrt(params.material.rho / sig)) if sig > 0 else math.inf
-    return SceneSpec("compression", pos, radii, params, duration=strain * D / wall_speed,
+    t_full = strain * D / wall_speed
+    t_ramp = ramp * t_full
+    return SceneSpec("compression", pos, radii, params, duration=t_full + 0.5 * t_ramp,
                      output_dt=output_dt, walls=walls, gravity=(0, 0, -gravity), z_ref=z_lo,
-                     focus_time=0.1 * strain * D / wall_speed, info=info)
+                     focus_time=0.1 * t_full + t_ramp, wall_ramp_time=t_ramp, info=info)
 
 
 def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e-5):

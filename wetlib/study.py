@@ -96,8 +96,8 @@ def _load(name, quick):
 
 
 def _smooth(y):
-    import pandas as pd
-    return pd.Series(y).rolling(max(1, len(y) // 25), center=True, min_periods=1).mean()
+    from .measures import running_mean
+    return running_mean(y)
 
 
 def _table(base, name, runs, extra=None):
@@ -145,7 +145,7 @@ def _backend_pair(runs, twin, ref, col):
         return None
     a, b = runs[twin]["ts"], runs[ref]["ts"]
     n = min(len(a), len(b))
-    ya, yb = _smooth(a[col][:n]).to_numpy(), _smooth(b[col][:n]).to_numpy()
+    ya, yb = _smooth(a[col][:n]), _smooth(b[col][:n])
     return float(np.linalg.norm(ya - yb) / max(np.linalg.norm(yb), 1e-300))
 
 

@@ -61,7 +61,7 @@ class LiquidEngine:
         self.radii = np.asarray(spec.radii, dtype=float)
         self.fixed = spec.fixed
         self.walls = walls_of(spec)
-        self.walls0 = self.walls.points.copy()
+        self.wall_bodies = []     # (state of one YADE body of the wall, point - body position)
         self.every = int(spec.params.numerics.bridge_every)
         self.need_vel = spec.params.liquid.eta > 0
         self.bridges = LiquidBridges(spec.params.liquid, delta0, self.n)
@@ -97,7 +97,10 @@ class LiquidEngine:
     def _geometry(self):
         pos = self._positions()
         vel = self._velocities(pos) if self.need_vel else np.zeros_like(pos)
-        self.walls.points = self.walls0 + self.walls.velocities * O.time
+        for w, (st, offset) in enumerate(self.wall_bodies):
+            p, v = st.pos, st.vel
+            self.walls.points[w] = (p[0] + offset[0], p[1] + offset[1], p[2] + offset[2])
+            self.walls.velocities[w] = (v[0], v[1], v[2])
         if self.verlet.update(pos, self.walls):
             self.bridges.on_rebuild(self.verlet.keys(self.n, len(self.walls)))
         return pair_geometry(self.verlet.i, self.verlet.j, pos, vel, None, self.radii,
@@ -203,6 +206,9 @@ class YadeBackend:
         main._wetlib_yade_sample = self._sample
         if spec.wet:
             self.liquid = LiquidEngine(spec, self.states, self.delta0)
+            for w, ids in zip(spec.walls, self.wall_ids):
+                st = O.bodies[ids[0]].state
+                self.liquid.wall_bodies.append((st, np.asarray(w.point) - np.array(tuple(st.pos))))
             main._wetlib_liquid_engine = self.liquid
             # every k-th step only: a PyRunner that returned early would still cost ~0.1 ms a step
             engines.append(yw.PyRunner(command="_wetlib_liquid_engine()",
@@ -351,6 +357,12 @@ class YadeBackend:
                 f = O.forces.f(b)
                 out[w] += (f[0], f[1], f[2])
         return out    # O.forces.f includes the bridge forces the liquid engine put on walls
+
+    def set_wall_speed_factor(self, f):
+        """Moving walls at f x their nominal velocity (the compression plate's ramp)."""
+        for w, ids in zip(self.spec.walls, self.wall_ids):
+            for b in ids:
+                O.bodies[b].state.vel = Vector3(*(f * np.asarray(w.velocity, dtype=float)))
 
     def energy_budget(self):
         return None
