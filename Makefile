@@ -57,7 +57,7 @@ endif
 define STUDY_template
 $(1)_ROWS := $(SYNC)
 $(SDIR)/$(1)/%/summary.json: $(SDIR)/$(1)/rows/%.json | $(STAMP)
-	@echo "study $(1): row $$* ($(BACKEND)) -> $(SDIR)/$(1)/$$*.log"
+	@echo "study $(1): row $$* (BACKEND=$(BACKEND) unless the row pins one) -> $(SDIR)/$(1)/$$*.log"
 	@$(PY) -m wetlib.study run $(1) $$* --backend $(BACKEND) $(QFLAG) > $(SDIR)/$(1)/$$*.log 2>&1 \
 	  || { echo "study $(1): row $$* FAILED, end of its log:"; tail -n 15 $(SDIR)/$(1)/$$*.log; exit 1; }
 study-$(1): $$(patsubst %,$(SDIR)/$(1)/%/summary.json,$$($(1)_ROWS))

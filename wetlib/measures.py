@@ -15,11 +15,14 @@ def running_mean(y, n_rows=None):
     stress curve, since single samples carry the grain-scale spikes of the inertial regime."""
     y = np.asarray(y, dtype=float)
     w = max(1, len(y) // 25) if n_rows is None else n_rows
-    c = np.concatenate([[0.0], np.cumsum(y)])
+    ok = np.isfinite(y)            # missing samples (e.g. no forces yet at t = 0) are skipped
+    c = np.concatenate([[0.0], np.cumsum(np.where(ok, y, 0.0))])
+    m = np.concatenate([[0], np.cumsum(ok)])
     k = np.arange(len(y))
     lo = np.maximum(0, k - w // 2)
     hi = np.minimum(len(y), k - w // 2 + w)
-    return (c[hi] - c[lo]) / (hi - lo)
+    cnt = m[hi] - m[lo]
+    return np.where(cnt > 0, (c[hi] - c[lo]) / np.maximum(cnt, 1), np.nan)
 
 
 def stress_tensor(inter, volume):

@@ -177,9 +177,11 @@ def _build_aggregate(spec: AggregateSpec):
     e.body_force = central
     t_fall = math.sqrt(2 * R0 / g0[0])
     _relax(e, drag_time=0.5 * t_fall, max_steps=int(6 * t_fall / e.dt), tol_speed=5e-3)
-    # hold at 20 m/s2: overlaps ~ rho g0 R0 d^2 / kn ~ 1e-9 m; grains stay in contact so that
-    # wetting finds the contact network (a free packing relaxes to gaps of ~1e-9 m and no contacts)
-    g0[0] = 20.0
+    # hold at 1 m/s2: grains stay in contact (overlaps ~ rho g0 R0 d^2 / kn ~ 1e-10 m), so that
+    # wetting finds the contact network (a free packing relaxes to gaps of ~1e-9 m and no
+    # contacts), while the prestress it leaves, ~ rho g0 R0 ~ 8 Pa, is small beside the
+    # capillary strength (~200 Pa with water): a stronger hold shows up as a stress "peak" at t = 0
+    g0[0] = 1.0
     _relax(e, drag_time=2e-4, max_steps=20000, tol_speed=2e-4)
     pos = e.pos - e.pos.mean(axis=0)
     g = e.geometry()

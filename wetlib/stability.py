@@ -17,7 +17,7 @@ import os
 import numpy as np
 
 from .params import Liquid, Material, Numerics, Params
-from .scenes import SceneSpec
+from .scenes import SceneSpec, WallSpec
 from .timestep import UnsafeTimeStep, check_timestep, critical_timesteps
 
 R0 = 5e-4
@@ -34,6 +34,11 @@ CASES = [
     ("eta_1", {}, {"gamma_s": 0.0, "eta": 1.0}, R0, 0.1, "lubrication"),
     ("eta_10", {}, {"gamma_s": 0.0, "eta": 10.0}, R0, 0.1, "lubrication"),
     ("delta0_1e-6d", {}, {"gamma_s": 0.0, "eta": 1e-3, "delta0_rel": 1e-6}, R0, 0.1, "lubrication"),
+    # a persistent contact (a grain resting on a wall, perturbed): the linear stability limit
+    ("table1_resting", {}, {"gamma_s": 0.0, "eta": 0.0}, R0, 1e-3, "resting"),
+    ("kn_x100_resting", {"kn": 1e8, "kt": 8e7}, {"gamma_s": 0.0, "eta": 0.0}, R0, 1e-3, "resting"),
+    ("kn_x1e4_resting", {"kn": 1e10, "kt": 8e9}, {"gamma_s": 0.0, "eta": 0.0}, R0, 1e-3, "resting"),
+    ("d_over_10_resting", {}, {"gamma_s": 0.0, "eta": 0.0}, R0 / 10, 1e-3, "resting"),
 ]
 
 
@@ -45,6 +50,14 @@ def two_body(params, R, v, test):
     """Two equal grains touching at t = 0, approaching at v and sliding past each other at v
     (so that the tangential spring works too); a wet pair is bridged (it is wetted in
     contact), so that the lubrication film acts through the whole collision."""
+    if test == "resting":
+        # one grain at its equilibrium overlap on a wall under gravity, kicked at v (normal)
+        # and v/10 (tangential, sticking)
+        m = params.material.rho * 4 / 3 * math.pi * R ** 3
+        pos = np.array([[0.0, 0, R - m * 9.81 / params.material.kn]])
+        vel = np.array([[0.1 * v, 0, v]])
+        return SceneSpec("rest", pos, np.array([R]), params, duration=0.0, output_dt=1.0, vel=vel,
+                         walls=[WallSpec((0, 0, 0), (0, 0, 1))], gravity=(0, 0, -9.81))
     pos = np.array([[0.0, 0, 0], [2 * R, 0, 0]])
     vel = np.array([[v / 2, v / 2, 0], [-v / 2, -v / 2, 0]])
     return SceneSpec("pair", pos, np.array([R, R]), params, duration=0.0, output_dt=1.0, vel=vel)
@@ -57,6 +70,8 @@ def unstable(params, R, v, test, backend, t_end):
     pos, vel, _, _ = be.state()
     m = params.material.rho * 4 / 3 * math.pi * R ** 3
     E0 = 0.5 * m * float(np.sum(vel ** 2))
+    if test == "resting":
+        E0 += 0.5 * m * (9.81 * params.numerics.dt) ** 2 * 100   # gravity's kick per step
     n = max(20, int(t_end / params.numerics.dt))
     chunk = max(1, n // 20)
     done = 0
@@ -101,7 +116,9 @@ def stability(out, backends=("reference", "yade")):
     for name, mat, liq, R, v, test in CASES:
         p = case_params(mat, liq, 8e-8)
         delta0 = p.liquid.delta0_rel * 2 * R
-        rep = critical_timesteps([R, R], p.material, p.liquid, p.numerics, delta0, has_walls=False)
+        radii = [R] if test == "resting" else [R, R]
+        rep = critical_timesteps(radii, p.material, p.liquid, p.numerics, delta0,
+                                 has_walls=test == "resting")
         try:
             check_timestep(rep)
             message = "accepted"

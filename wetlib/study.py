@@ -161,12 +161,17 @@ def figure(name, quick):
                 "mean vertical stress sigma_zz (Pa), running mean",
                 "Fig. 2: diametrical compression, for each surface tension")
         extra = {}
+        dry_peak = runs["dry"]["summary"]["peak_sigma_zz"] if "dry" in runs else 0.0
         for rid in ids:
             s = runs[rid]["summary"]
             sr = runs[rid]["meta"]["derived"]["scene"]["rumpf_stress"]
             if sr > 0:
+                # the dry aggregate's peak is inertial (no cohesion): the wet excess over it is
+                # what cohesion adds, and is what Rumpf's estimate is about
                 extra[rid] = {"rumpf_stress": sr, "peak_over_rumpf": s["peak_sigma_zz"] / sr,
-                              "plateau_over_rumpf": s["plateau_sigma_zz"] / sr}
+                              "plateau_over_rumpf": s["plateau_sigma_zz"] / sr,
+                              "excess_peak_over_rumpf": (s["peak_sigma_zz"] - dry_peak) / sr}
+        _rumpf_plot(base, runs, ids, dry_peak)
         diff = _backend_pair(runs, "g072", "g072_ref", "sigma_zz")
         if diff is not None:
             extra.setdefault("g072_ref", {})["rel_L2_vs_twin"] = diff
@@ -208,6 +213,25 @@ def figure(name, quick):
         _table(base, name, runs, extra)
     print(f"figures and tables in {base}")
     return 0
+
+
+def _rumpf_plot(base, runs, ids, dry_peak):
+    """Peak stress against surface tension beside Rumpf's estimate (plus the dry peak)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    g = [runs[r]["row"]["liquid"].get("gamma_s", 0.072) for r in ids]
+    peak = [runs[r]["summary"]["peak_sigma_zz"] for r in ids]
+    sr = [runs[r]["meta"]["derived"]["scene"]["rumpf_stress"] for r in ids]
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.plot(g, peak, "o-", label="peak sigma_zz (running mean), this model")
+    ax.plot(g, [dry_peak + s for s in sr], "k--", label="dry peak + Rumpf sigma_R = phi Z xi d / (2 pi d^2)")
+    ax.set_xlabel("surface tension gamma_s (N/m)")
+    ax.set_ylabel("peak vertical stress (Pa)")
+    ax.set_title("compression strength against Rumpf's estimate", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.savefig(os.path.join(base, "compression_peak_vs_rumpf.png"), dpi=120, bbox_inches="tight")
+    plt.close(fig)
 
 
 def _lube_plot(base, runs):
