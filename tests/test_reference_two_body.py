@@ -226,3 +226,40 @@ def test_energy_budget_closes_for_wet_collision():
     E = e.energies()
     assert E["D_normal"] > 0 and E["D_lubrication"] > 0 and E["W_capillary"] != 0
     assert E["budget_error"] < 0.02
+
+
+def test_pair_history_survives_neighbour_list_rebuilds():
+    # a sliding, bridged contact: with a tiny skin the list is rebuilt nearly every step, with a
+    # wide one almost never; tangential springs and bridges must follow their pairs exactly
+    liq = Liquid(gamma_s=0.072, eta=1e-3, V_b=1e-12)
+    runs = {}
+    for skin in (1e-4, 0.5):
+        p = Params(liquid=liq, numerics=Numerics(skin_rel=skin))
+        e = ReferenceEngine([[0, 0, 0], [2 * R - 1e-7, 0, 0], [0, 2 * R - 1e-7, 0]], [R, R, R], p,
+                            gravity=(0, 0, 0), vel=[[0, 0.05, 0.02], [0, -0.05, 0], [0.03, 0, 0]])
+        e.wet()
+        e.run(3000)
+        runs[skin] = e
+    a, b = runs[1e-4], runs[0.5]
+    assert a.verlet.n_builds > 50 * b.verlet.n_builds
+    assert np.allclose(a.pos, b.pos, rtol=0, atol=1e-15)
+    assert np.allclose(a.vel, b.vel, rtol=0, atol=1e-12)
+    assert a.bridges.n_ruptured == b.bridges.n_ruptured
+
+
+def test_wet_wall_bridge_uses_particle_radius():
+    V_b = 1e-12
+    liq = Liquid(gamma_s=0.072, eta=0.0, V_b=V_b, wet_walls=True)
+    walls = Walls.from_list([((0, 0, 0), (0, 0, 1), (0, 0, 0))])
+    e = ReferenceEngine([[0, 0, R]], [R], Params(liquid=liq), walls=walls, gravity=(0, 0, 0))
+    e.wet()
+    assert e.bridges.n_alive == 1
+    gap = 0.5 * float(rupture_distance(V_b))
+    e.pos[0, 2] = R + gap
+    e.step()
+    lam = float(decay_length(V_b, R, 1.0))          # wall: R = R_i, r = 1
+    assert e.vel[0, 2] / e.dt * M == pytest.approx(-liq.xi * R * math.exp(-gap / lam), rel=1e-9)
+    dry = ReferenceEngine([[0, 0, R]], [R], Params(liquid=Liquid(gamma_s=0.072, V_b=V_b)),
+                          walls=walls, gravity=(0, 0, 0))
+    dry.wet()
+    assert dry.bridges.n_alive == 0                  # walls are dry by default

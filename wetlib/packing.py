@@ -240,3 +240,40 @@ def _build_column(spec: ColumnSpec):
     return {"pos": pos, "radii": radii, "bed_pos": bed_pos, "bed_radii": bed_r,
             "L0": np.array(L0), "H0": np.array(H0), "width_y": np.array(spec.width_y),
             "solid_fraction": np.array(phi)}
+
+
+@dataclass
+class WetRelaxSpec:
+    """A dry aggregate wetted and let come to rest under its own capillary forces."""
+    aggregate: dict
+    params: dict
+
+
+def wet_relaxed(pk, params):
+    """The aggregate wetted and relaxed (velocity drag) until at rest under its capillary forces.
+
+    Switching bridges on in a packing made dry leaves every contact out of balance by xi R: the
+    aggregate then rings for milliseconds (weak damping), and that ringing adds to the stress
+    of a compression or an impact. Relaxed once here (reference engine, cached), it starts in
+    equilibrium on both backends: re-wetting finds the same contacts, now pressed by xi R.
+    """
+    spec = WetRelaxSpec(aggregate={k: float(np.asarray(v).ravel()[0]) if np.asarray(v).size == 1
+                                   else hashlib.sha1(np.ascontiguousarray(v).tobytes()).hexdigest()
+                                   for k, v in pk.items()},
+                        params=params.to_dict())
+    return _cached("wetrelaxed", spec, lambda s: _build_wet_relaxed(pk, params))
+
+
+def _build_wet_relaxed(pk, params):
+    p = Params.from_dict(params.to_dict())
+    p.numerics.bridge_every = 1
+    e = ReferenceEngine(pk["pos"], pk["radii"], p, gravity=(0, 0, 0), track_energy=False)
+    e.wet()
+    _relax(e, drag_time=1e-4, max_steps=30000, tol_speed=1e-5)
+    pos = e.pos - e.pos.mean(axis=0)
+    g = e.geometry()
+    out = dict(pk)
+    out["pos"] = pos
+    out["coordination"] = np.array(2.0 * int(np.sum(g.delta <= 0)) / len(pos))
+    out["solid_fraction"] = np.array(solid_volume(pk["radii"]) / hull_volume(pos, pk["radii"]))
+    return out

@@ -65,8 +65,12 @@ def _positive(name, value):
 
 
 def aggregate_packing(n, seed, params: Params):
-    return packing.aggregate(packing.AggregateSpec(n=n, seed=seed, rho=params.material.rho,
-                                                   kn=params.material.kn))
+    """The dense aggregate; a wet one relaxed under its capillary forces first (cached)."""
+    pk = packing.aggregate(packing.AggregateSpec(n=n, seed=seed, rho=params.material.rho,
+                                                 kn=params.material.kn))
+    if params.liquid.is_dry or params.liquid.gamma_s == 0:
+        return pk
+    return packing.wet_relaxed(pk, params)
 
 
 def compression(params: Params, n=150, seed=0, wall_speed=0.05, strain=0.3, gravity=0.0,
