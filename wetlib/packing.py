@@ -269,7 +269,9 @@ def _build_wet_relaxed(pk, params):
     p.numerics.bridge_every = 1
     e = ReferenceEngine(pk["pos"], pk["radii"], p, gravity=(0, 0, 0), track_energy=False)
     e.wet()
-    _relax(e, drag_time=1e-4, max_steps=30000, tol_speed=1e-5)
+    # a fixed 3.2 ms (40000 steps of 8e-8 s): 16 drag times. A speed criterion would stop too
+    # early here, since the drag itself keeps a creeping compaction slow
+    _relax(e, drag_time=2e-4, max_steps=40000, tol_speed=0.0)
     pos = e.pos - e.pos.mean(axis=0)
     g = e.geometry()
     out = dict(pk)
