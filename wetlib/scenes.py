@@ -127,7 +127,7 @@ def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e
     info["time_to_impact"] = t_hit
     return SceneSpec("impact", pos, radii, params, duration=duration, output_dt=output_dt,
                      vel=vel, walls=[WallSpec((0, 0, 0), (0, 0, 1), name="ground")],
-                     gravity=(0, 0, -9.81), z_ref=0.0, focus_time=t_hit + 0.1 * D / speed,
+                     gravity=(0, 0, -9.81), z_ref=0.0, focus_time=t_hit + 0.04 * D / speed,
                      info=info)
 
 
