@@ -177,11 +177,11 @@ def _build_aggregate(spec: AggregateSpec):
     e.body_force = central
     t_fall = math.sqrt(2 * R0 / g0[0])
     _relax(e, drag_time=0.5 * t_fall, max_steps=int(6 * t_fall / e.dt), tol_speed=5e-3)
-    # hold at 1 m/s2: grains stay in contact (overlaps ~ rho g0 R0 d^2 / kn ~ 1e-10 m), so that
-    # wetting finds the contact network (a free packing relaxes to gaps of ~1e-9 m and no
-    # contacts), while the prestress it leaves, ~ rho g0 R0 ~ 8 Pa, is small beside the
-    # capillary strength (~200 Pa with water): a stronger hold shows up as a stress "peak" at t = 0
-    g0[0] = 1.0
+    # hold at 20 m/s2: every grain stays pressed into the network (overlaps ~1e-9 m), so that
+    # wetting bonds them all (a free packing relaxes to gaps of ~1e-9 m and no contacts; a
+    # 1 m/s2 hold left a few grains of a 100-grain aggregate unbonded). The prestress this
+    # leaves (~ rho g0 R0 ~ 150 Pa) is removed by `relaxed` before any scene starts.
+    g0[0] = 20.0
     _relax(e, drag_time=2e-4, max_steps=20000, tol_speed=2e-4)
     pos = e.pos - e.pos.mean(axis=0)
     g = e.geometry()
@@ -243,35 +243,41 @@ def _build_column(spec: ColumnSpec):
 
 
 @dataclass
-class WetRelaxSpec:
-    """A dry aggregate wetted and let come to rest under its own capillary forces."""
+class RelaxSpec:
+    """An aggregate released, wetted (unless dry) and let come to rest."""
     aggregate: dict
     params: dict
 
 
-def wet_relaxed(pk, params):
-    """The aggregate wetted and relaxed (velocity drag) until at rest under its capillary forces.
+def relaxed(pk, params):
+    """The aggregate released from its hold (and wetted, unless dry), relaxed with a velocity
+    drag until at rest: a wet one under its capillary forces, a dry one to a packing without
+    prestress (its grains then only just touch).
 
     Switching bridges on in a packing made dry leaves every contact out of balance by xi R: the
     aggregate then rings for milliseconds (weak damping), and that ringing adds to the stress
     of a compression or an impact. Relaxed once here (reference engine, cached), it starts in
     equilibrium on both backends: re-wetting finds the same contacts, now pressed by xi R.
     """
-    spec = WetRelaxSpec(aggregate={k: float(np.asarray(v).ravel()[0]) if np.asarray(v).size == 1
+    spec = RelaxSpec(aggregate={k: float(np.asarray(v).ravel()[0]) if np.asarray(v).size == 1
                                    else hashlib.sha1(np.ascontiguousarray(v).tobytes()).hexdigest()
                                    for k, v in pk.items()},
                         params=params.to_dict())
-    return _cached("wetrelaxed", spec, lambda s: _build_wet_relaxed(pk, params))
+    return _cached("relaxed", spec, lambda s: _build_relaxed(pk, params))
 
 
-def _build_wet_relaxed(pk, params):
+def _build_relaxed(pk, params):
     p = Params.from_dict(params.to_dict())
-    p.numerics.bridge_every = 1
+    # preparation, not the run: always at a safe step (the run's own dt is checked by the run)
+    rep = critical_timesteps(pk["radii"], p.material, p.liquid, Numerics(),
+                             p.liquid.delta0_rel * 2 * float(np.mean(pk["radii"])), False)
+    p.numerics = Numerics(dt=min(8e-8, 0.5 * rep.critical))
     e = ReferenceEngine(pk["pos"], pk["radii"], p, gravity=(0, 0, 0), track_energy=False)
-    e.wet()
-    # a fixed 3.2 ms (40000 steps of 8e-8 s): 16 drag times. A speed criterion would stop too
-    # early here, since the drag itself keeps a creeping compaction slow
-    _relax(e, drag_time=2e-4, max_steps=40000, tol_speed=0.0)
+    if e.bridges is not None:
+        e.wet()
+    # a fixed 3.2 ms: 16 drag times. A speed criterion would stop too early here, since the
+    # drag itself keeps a creeping compaction slow
+    _relax(e, drag_time=2e-4, max_steps=int(round(3.2e-3 / e.dt)), tol_speed=0.0)
     pos = e.pos - e.pos.mean(axis=0)
     g = e.geometry()
     out = dict(pk)

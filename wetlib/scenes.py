@@ -65,12 +65,11 @@ def _positive(name, value):
 
 
 def aggregate_packing(n, seed, params: Params):
-    """The dense aggregate; a wet one relaxed under its capillary forces first (cached)."""
+    """The dense aggregate, released from its hold and relaxed (wet: under its capillary
+    forces) so that a scene starts at rest and without prestress (cached)."""
     pk = packing.aggregate(packing.AggregateSpec(n=n, seed=seed, rho=params.material.rho,
                                                  kn=params.material.kn))
-    if params.liquid.is_dry or params.liquid.gamma_s == 0:
-        return pk
-    return packing.wet_relaxed(pk, params)
+    return packing.relaxed(pk, params)
 
 
 def compression(params: Params, n=150, seed=0, wall_speed=0.05, strain=0.3, gravity=0.0,
