@@ -118,6 +118,11 @@ def _table(base, name, runs, extra=None):
     return df
 
 
+def _save(fig, path):
+    from .plots import _save as save
+    save(fig, path)
+
+
 def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time (ms)", norm=None):
     import matplotlib
     matplotlib.use("Agg")
@@ -134,8 +139,7 @@ def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7)
-    fig.savefig(os.path.join(base, fname), dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    _save(fig, os.path.join(base, fname))   # atomic: temporary name, then rename
 
 
 def _backend_pair(runs, twin, ref, col):
@@ -230,8 +234,7 @@ def _rumpf_plot(base, runs, ids, dry_peak):
     ax.set_ylabel("peak vertical stress (Pa)")
     ax.set_title("compression strength against Rumpf's estimate", fontsize=9)
     ax.legend(fontsize=7)
-    fig.savefig(os.path.join(base, "compression_peak_vs_rumpf.png"), dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    _save(fig, os.path.join(base, "compression_peak_vs_rumpf.png"))   # atomic: temporary name, then rename
 
 
 def _lube_plot(base, runs):
@@ -253,8 +256,7 @@ def _lube_plot(base, runs):
     ax.set_ylabel("runout (L_inf - L0) / L0 (-)")
     ax.set_title("dry column collapse against the planar scaling", fontsize=9)
     ax.legend(fontsize=8)
-    fig.savefig(os.path.join(base, "collapse_runout_scaling.png"), dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    _save(fig, os.path.join(base, "collapse_runout_scaling.png"))   # atomic: temporary name, then rename
 
 
 def main(argv=None):
