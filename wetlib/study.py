@@ -251,9 +251,9 @@ def _lube_plot(base, runs):
     fig, ax = plt.subplots(figsize=(5, 4))
     ax.plot(a, np.where(a < 1.8, 1.2 * a, 1.2 * 1.8 ** (1 / 3) * a ** (2 / 3)), "k--",
             label="Lube et al. 2005: 1.2 a (a < 1.8), ~a^(2/3) above")
-    ax.plot(*zip(*sorted(pts)), "o", label="this model, dry")
+    ax.plot(*zip(*sorted(pts)), "o", label="this model, dry: front at the end of the run\n(not yet at rest in QUICK runs)")
     ax.set_xlabel("aspect ratio a = H0 / L0 (-)")
-    ax.set_ylabel("runout (L_inf - L0) / L0 (-)")
+    ax.set_ylabel("runout (L - L0) / L0 (-)")
     ax.set_title("dry column collapse against the planar scaling", fontsize=9)
     ax.legend(fontsize=8)
     _save(fig, os.path.join(base, "collapse_runout_scaling.png"))   # atomic: temporary name, then rename
