@@ -155,6 +155,7 @@ class EnergyGuard:
         d_rupt = 0.0 if be.V_b0 is None else float(rupture_distance(be.V_b0, spec.params.liquid.theta))
         self.E_cap = be.n_bridges() * spec.params.liquid.xi * R * (d_rupt + R)
         self.W_walls = 0.0
+        # a floor for scenes that start at rest: 1e-3 of the kinetic energy at 1 cm/s
         self.scale_floor = 1e-3 * float(np.sum(spec.params.material.rho * 4 / 3 * math.pi
                                               * spec.radii[~spec.fixed] ** 3)) * 1e-2 ** 2
 
