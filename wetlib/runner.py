@@ -175,13 +175,51 @@ class EnergyGuard:
                          f"the '{rep.limiting}' term ({rep.critical:.3e} s); reduce dt")
 
 
+def output_grid(spec: SceneSpec):
+    """Steps per output row and the number of rows that cover the scene's duration."""
+    dt = spec.params.numerics.dt
+    k_out = max(1, int(round(spec.output_dt / dt)))
+    return k_out, max(1, int(math.ceil(spec.duration / (k_out * dt))))
+
+
+def simulate(spec: SceneSpec, be, on_row=None, label=None):
+    """Advance the scene row by row: wall ramp, measures, energy guard, progress.
+
+    on_row(r, be) is called after each row (snapshots). Returns (rows, wall seconds of the
+    loop, of which seconds spent stepping). Shared by run_scene and the work-precision study,
+    so both time the same work.
+    """
+    dt = spec.params.numerics.dt
+    k_out, n_rows = output_grid(spec)
+    rows = [row_measures(spec, be)]
+    guard = EnergyGuard(spec, be, rows[0])
+    prog = Progress(n_rows * k_out, label) if label else None
+    t0 = time.perf_counter()
+    stepping = 0.0
+    for r in range(1, n_rows + 1):
+        if spec.wall_ramp_time > 0:
+            # piecewise-constant ramp, one value per output interval (the same on both
+            # backends): the interval's mid-time over the ramp time
+            t_mid = (r - 0.5) * k_out * dt
+            be.set_wall_speed_factor(min(1.0, t_mid / spec.wall_ramp_time))
+        t_a = time.perf_counter()
+        be.advance(k_out)
+        stepping += time.perf_counter() - t_a
+        rows.append(row_measures(spec, be))
+        guard.check(rows[-1], k_out * dt)
+        if on_row:
+            on_row(r, be)
+        if prog:
+            prog.update(be.step_count, be.time)
+    return rows, time.perf_counter() - t0, stepping
+
+
 def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=None,
               n_snapshots=6, extra_meta=None):
     """Run the scene; return the summary dict. Writes out_dir atomically."""
     be = make_backend(spec, backend)      # validates dt before anything is written
     dt = spec.params.numerics.dt
-    k_out = max(1, int(round(spec.output_dt / dt)))
-    n_rows = max(1, int(math.ceil(spec.duration / (k_out * dt))))
+    k_out, n_rows = output_grid(spec)
     total = n_rows * k_out
     parent = os.path.dirname(os.path.abspath(out_dir)) or "."
     os.makedirs(parent, exist_ok=True)
@@ -196,8 +234,6 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
         if extra_meta:
             meta.update(extra_meta)
         write_json(os.path.join(tmp, "params.json"), meta)
-        rows = [row_measures(spec, be)]
-        guard = EnergyGuard(spec, be, rows[0])
         snap_at = set(np.linspace(0, n_rows, n_snapshots).round().astype(int).tolist())
         focus = None
         if spec.focus_time is not None:
@@ -205,22 +241,11 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
             snap_at.add(focus)
         snaps = {}
         _snapshot(snaps, 0, be)
-        prog = Progress(total, f"{spec.name}/{backend}") if progress else None
-        t0 = time.perf_counter()
-        for r in range(1, n_rows + 1):
-            if spec.wall_ramp_time > 0:
-                # piecewise-constant ramp, one value per output interval (the same on both
-                # backends): the interval's mid-time over the ramp time
-                t_mid = (r - 0.5) * k_out * dt
-                be.set_wall_speed_factor(min(1.0, t_mid / spec.wall_ramp_time))
-            be.advance(k_out)
-            rows.append(row_measures(spec, be))
-            guard.check(rows[-1], k_out * dt)
+
+        def on_row(r, be):
             if r in snap_at:
                 _snapshot(snaps, r, be)
-            if prog:
-                prog.update(be.step_count, be.time)
-        wall = time.perf_counter() - t0
+        rows, wall, _ = simulate(spec, be, on_row, f"{spec.name}/{backend}" if progress else None)
         _write_csv(os.path.join(tmp, "timeseries.csv"), rows)
         if focus is not None:
             snaps["focus_row"] = np.array(focus)
@@ -314,4 +339,6 @@ def summarize(spec: SceneSpec, rows):
         out["peak_E_cx_over_Ep0"] = float(max(r["E_cx"] for r in rows) / Ep0)
         out["peak_E_cz_over_Ep0"] = float(max(r["E_cz"] for r in rows) / Ep0)
         out["final_height_over_H0"] = rows[-1]["height"] / spec.info["H0"]
+        # has the deposit come to rest? (runouts are final only when this is small)
+        out["final_E_k_over_Ep0"] = rows[-1]["E_k"] / Ep0
     return out

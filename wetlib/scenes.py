@@ -131,13 +131,17 @@ def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e
 
 
 def column(params: Params, n=600, seed=0, aspect=2.0, width_y=5e-3, duration=None,
-           output_dt=2e-4):
-    """Column collapse (paper 3.2): release of a column on a rough bed, periodic along y."""
+           output_dt=2e-4, duration_factor=4.0):
+    """Column collapse (paper 3.2): release of a column on a rough bed, periodic along y.
+
+    Without a duration the run lasts duration_factor x sqrt(H0 / g): 4 covers the collapse
+    and most of the spreading (Lube et al. 2005), 8 the arrest of the deposit."""
     pk = packing.column(packing.ColumnSpec(n=n, seed=seed, aspect=aspect, width_y=width_y,
                                            rho=params.material.rho, kn=params.material.kn))
     H0, L0 = float(pk["H0"]), float(pk["L0"])
     if duration is None:
-        duration = 4.0 * math.sqrt(H0 / 9.81)     # ~ collapse and arrest (Lube et al.)
+        _positive("duration_factor", duration_factor)
+        duration = duration_factor * math.sqrt(H0 / 9.81)
     else:
         _positive("duration", duration)
     # the bed must cover the runout: extend it well beyond the column (dry runout ~ 1.2 a L0

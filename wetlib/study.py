@@ -19,15 +19,22 @@ import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-# scene, defaults at study size, defaults at QUICK=1, the numerics
+# scene, defaults at study size, defaults at QUICK=1, the numerics (study size, QUICK=1).
+# Study size takes the liquid engine every k = 10 steps: `make workprecision` measured its
+# error on compression and impact within the chaotic floor and below 1 % on the peak stress,
+# for 2.6x less run time. The QUICK rows keep k = 1 (their committed results were run so).
+# The collapse keeps k = 1: its wet rows are outside what the work-precision study covers.
 STUDIES = {
     "compression": ("compression", dict(n=1000, wall_speed=0.05, strain=0.3),
-                    dict(n=100, wall_speed=0.1, strain=0.2), dict(dt=8e-8)),
-    "impact": ("impact", dict(n=1000), dict(n=100), dict(dt=8e-8)),
+                    dict(n=100, wall_speed=0.1, strain=0.2),
+                    (dict(dt=8e-8, bridge_every=10), dict(dt=8e-8))),
+    "impact": ("impact", dict(n=1000), dict(n=100),
+               (dict(dt=8e-8, bridge_every=10), dict(dt=8e-8))),
     "collapse": ("column", dict(n=3000, width_y=5e-3), dict(n=200, duration=0.05),
-                 dict(dt=1.5e-7)),
+                 (dict(dt=1.5e-7), dict(dt=1.5e-7))),
 }
-SCENE_KEYS = {"wall_speed", "strain", "speed", "aspect", "duration", "n", "width_y"}
+SCENE_KEYS = {"wall_speed", "strain", "speed", "aspect", "duration", "duration_factor", "n",
+              "width_y"}
 LIQUID_KEYS = {"gamma_s", "eta"}
 
 
@@ -36,7 +43,8 @@ def out_dir(name, quick):
 
 
 def read_rows(name, quick):
-    scene, full, small, numerics = STUDIES[name]
+    scene, full, small, numerics_by_size = STUDIES[name]
+    numerics = numerics_by_size[1 if quick else 0]
     rows = {}
     with open(os.path.join(ROOT, "studies", f"{name}.csv")) as f:
         for r in csv.DictReader(f):
@@ -46,6 +54,8 @@ def read_rows(name, quick):
                 if k in ("id", "backend_override") or v in ("", None):
                     continue
                 (liquid if k in LIQUID_KEYS else kw)[k] = float(v)
+            if "duration_factor" in kw:        # a row's duration in sqrt(H0/g) wins over
+                kw.pop("duration", None)       # the size's default duration
             if "n" in kw:
                 kw["n"] = int(kw["n"])
             rows[r["id"]] = {"scene": scene, "scene_kwargs": kw, "liquid": liquid,
@@ -103,7 +113,7 @@ def _smooth(y):
 def _table(base, name, runs, extra=None):
     keys = ["peak_sigma_zz", "plateau_sigma_zz", "time_to_failure", "bridges_initial",
             "bridges_lost", "final_runout", "final_height_over_H0", "peak_E_cx_over_Ep0",
-            "peak_E_cz_over_Ep0", "final_n_fragments", "wall_s"]
+            "peak_E_cz_over_Ep0", "final_E_k_over_Ep0", "final_n_fragments", "wall_s"]
     rows = []
     for rid, r in runs.items():
         rec = {"id": rid, "backend": r["meta"]["backend"], **r["row"]["liquid"],
@@ -243,15 +253,19 @@ def _lube_plot(base, runs):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    pts = [(r["meta"]["derived"]["scene"]["aspect_ratio"], r["summary"]["final_runout"])
-           for rid, r in runs.items() if rid.startswith("dry_a") and r["row"]["backend"] is None]
+    sel = [r for rid, r in runs.items() if rid.startswith("dry_a") and r["row"]["backend"] is None]
+    pts = [(r["meta"]["derived"]["scene"]["aspect_ratio"], r["summary"]["final_runout"]) for r in sel]
     if len(pts) < 2:
         return
+    # is the deposit at rest? (kinetic energy left at the end, over the initial potential)
+    ek = max(r["summary"].get("final_E_k_over_Ep0", np.nan) for r in sel)
+    rest = (f"at rest: E_k / E_p0 <= {ek:.0e} at the end" if ek < 1e-3
+            else f"NOT at rest: E_k / E_p0 up to {ek:.0e} at the end")
     a = np.linspace(0.5, 5, 100)
     fig, ax = plt.subplots(figsize=(5, 4))
     ax.plot(a, np.where(a < 1.8, 1.2 * a, 1.2 * 1.8 ** (1 / 3) * a ** (2 / 3)), "k--",
             label="Lube et al. 2005: 1.2 a (a < 1.8), ~a^(2/3) above")
-    ax.plot(*zip(*sorted(pts)), "o", label="this model, dry: front at the end of the run\n(not yet at rest in QUICK runs)")
+    ax.plot(*zip(*sorted(pts)), "o", label=f"this model, dry ({rest})")
     ax.set_xlabel("aspect ratio a = H0 / L0 (-)")
     ax.set_ylabel("runout (L - L0) / L0 (-)")
     ax.set_title("dry column collapse against the planar scaling", fontsize=9)

@@ -1,99 +1,394 @@
-"""`make workprecision`: error against run time for the time step, the backend and YADE's k.
+"""`make workprecision`: error against run time, per scene, for dt, the backend and YADE's k.
 
-Scene: the wet compression of a 60-grain aggregate over its first 0.4 ms (plates at 0.2 m/s):
-short enough that the many-body chaos (which amplifies any difference exponentially, see the
-cross-backend test) has not yet decorrelated the runs, long enough to hold the loading, the
-first contacts with the plates and bridge ruptures. Converged reference: the NumPy engine at
-dt = 5e-9 s (shown converged by the dt sequence itself). For each method: wall time, relative
-L2 error of sigma_zz(t) sampled every 250 steps of 8e-8 s, and the error of the peak stress.
+    python3 -m wetlib.workprecision run SCENE     # one scene's sweep -> wp_SCENE.csv (+ curves)
+    python3 -m wetlib.workprecision summary       # errors, figures, the cheapest-setting table
+
+Each scene runs at a small size through the same row loop as the studies (runner.simulate:
+wall ramp, measures, energy guard); the cost is the wall time of the stepping (one core). Both
+backends run one law (YADE's Coulomb variant), so that they differ in numerics only. Errors
+are taken against the finest run (YADE at dt0 / 8, k = 1), whose own error is estimated by
+Richardson from the dt sequence. Three errors per run:
+  * window: relative L2 difference of the plotted curve (sigma_zz(t) or E_cx(t)/E_p0, the
+    running mean over 1/25 of the run, as in the study figures) over the deterministic window;
+  * curve: the same over the whole run;
+  * the scalars the paper reports: peak and plateau stress, fragments after impact, runout.
+
+A dense granular packing is chaotic: two runs that differ at round-off decorrelate, and past
+that point their curves differ at a level no time step can remove. Twins of the dt0 run with
+one grain moved by 1e-9, 1e-7 and 1e-5 of its diameter measure that floor for each error; the
+deterministic window ends where the 1e-9 twin departs by 1 % of the curve's maximum. An error
+is resolved only above its floor, so the cheapest setting is sought among the settings that
+reach max(tolerance, floor) and that the dt check accepts without the override.
 """
 from __future__ import annotations
 
+import argparse
+import dataclasses
+import json
+import math
 import os
+import sys
 import time
 
 import numpy as np
 
 from .params import Liquid, Numerics, Params
 
-T_END = 4e-4
-OUT_DT = 2e-5
+OUT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                   "results", "workprecision")
 
 
-def _run(backend, dt, k=1, coulomb="elastic"):
+@dataclasses.dataclass
+class WPCase:
+    scene: str                 # scenes.SCENES key
+    kwargs: dict               # small size for the sweep
+    liquid: dict
+    dt0: float                 # the study's time step
+    curve: str                 # column of the plotted curve
+    scalars: tuple             # summary keys the paper reports
+    duration_D_over_v: float = None   # impact: stop this many D/v after touchdown
+    ref_factors: tuple = (1 / 2, 1, 2, 4)            # dt / dt0 swept on the reference
+    yade_factors: tuple = (1 / 4, 1 / 2, 1, 2, 4)    # and on YADE (k = 1)
+
+    @property
+    def wet(self):
+        return self.liquid.get("gamma_s", 0.072) > 0 or self.liquid.get("eta", 1e-3) > 0
+
+
+# Output every 16 x 8e-8 s = 1.28e-6 s, below half a contact time (2 to 3e-6 s): a contact
+# spike is then sampled, not aliased, and the running mean of the curve is a true average.
+# (It also divides every dt of the sweeps.)
+FINE_OUT = 1.28e-6
+CASES = {
+    # 60 grains, water, plates ramped to 0.2 m/s, 15 % strain (loading, peak, early decline)
+    "compression": WPCase("compression", dict(n=60, wall_speed=0.2, strain=0.15, output_dt=FINE_OUT),
+                          dict(gamma_s=0.072), 8e-8, "sigma_zz", ("peak_sigma_zz", "plateau_sigma_zz")),
+    # 60 grains, water, 2 m/s: fall, touchdown, squash over one diameter
+    "impact": WPCase("impact", dict(n=60, speed=2.0, output_dt=FINE_OUT), dict(gamma_s=0.072), 8e-8,
+                     "sigma_zz", ("peak_sigma_zz", "final_n_fragments"), duration_D_over_v=1.0),
+    # 80 grains, dry, a = 2, the first 40 ms (fall and spreading); dry: no liquid engine, so
+    # no k sweep
+    "collapse": WPCase("column", dict(n=80, aspect=2.0, duration=0.04, output_dt=2.4e-5),
+                       dict(gamma_s=0.0, eta=0.0), 1.5e-7, "E_cx_over_Ep0",
+                       ("final_runout", "peak_E_cx_over_Ep0"), ref_factors=(1, 2, 4)),
+}
+# perturbed twins of the dt0 run that measure the chaotic floor: one grain each moved by
+# these fractions of its diameter, all far below anything a user controls (a packing's own
+# overlaps are ~1e-5 d); the first, round-off-like one also sets the deterministic window
+TWIN_SHIFTS = (1e-9, 1e-7, 1e-5)
+N_REPLICAS = len(TWIN_SHIFTS)
+DEPART = 0.01           # the deterministic window ends when that twin departs by 1 % of the curve's max
+
+
+def methods(case: WPCase):
+    """(label, backend, dt factor, k, perturbation index) in the order they run. The converged
+    run is YADE's (cheaper than the reference on every scene here: same scheme, C++ contacts)."""
+    out = [("converged", "yade", 1 / 8, 1, 0)]
+    out += [("reference, dt sweep", "reference", f, 1, 0) for f in case.ref_factors]
+    out += [("YADE k = 1, dt sweep", "yade", f, 1, 0) for f in case.yade_factors]
+    if case.wet:
+        out += [("YADE dt0, k sweep", "yade", 1, k, 0) for k in (2, 5, 10, 20, 50)]
+        out += [("YADE 2 dt0, k sweep", "yade", 2, k, 0) for k in (5, 10)]
+    out += [("chaos floor", "yade", 1, 1, i) for i in range(1, N_REPLICAS + 1)]
+    return out
+
+
+def make_spec(case: WPCase, dt, k, perturbation=0):
     from . import scenes
-    from .runner import make_backend, row_measures
-    p = Params(liquid=Liquid(gamma_s=0.072),
-               numerics=Numerics(dt=dt, bridge_every=k, coulomb=coulomb, allow_unsafe_dt=True))
-    spec = scenes.compression(p, n=60, wall_speed=0.2, strain=0.3, output_dt=OUT_DT)
+    # the reference runs YADE's Coulomb variant, so that the backends differ in numerics only
+    p = Params(liquid=Liquid(**case.liquid),
+               numerics=Numerics(dt=dt, bridge_every=k, allow_unsafe_dt=True, coulomb="elastic"))
+    spec = scenes.SCENES[case.scene](p, **case.kwargs)
+    if case.duration_D_over_v:
+        D, v = spec.info["diameter"], case.kwargs["speed"]
+        spec = dataclasses.replace(spec, duration=spec.info["time_to_impact"] + case.duration_D_over_v * D / v)
+    if perturbation:
+        # grain number `perturbation` moved by TWIN_SHIFTS[perturbation - 1] of a diameter
+        pos = spec.pos.copy()
+        pos[perturbation, 0] += TWIN_SHIFTS[perturbation - 1] * 2 * spec.radii[perturbation]
+        spec = dataclasses.replace(spec, pos=pos)
+    return spec
+
+
+def curve_of(case: WPCase, rows):
+    from .measures import running_mean
+    if case.curve == "E_cx_over_Ep0":
+        y = np.array([r["E_cx"] for r in rows]) / rows[0]["E_p"]
+    else:
+        y = np.array([r.get(case.curve, 0.0) for r in rows])
+    return running_mean(y)
+
+
+def run_one(case: WPCase, backend, dt, k, perturbation):
+    from .reference import BlowUp
+    from .runner import make_backend, simulate, summarize
+    spec = make_spec(case, dt, k, perturbation)
     be = make_backend(spec, backend)
-    per = int(round(OUT_DT / dt))
-    rows = []
-    t0 = time.perf_counter()
-    for _ in range(int(round(T_END / OUT_DT))):
-        be.advance(per)
-        rows.append(row_measures(spec, be)["sigma_zz"])
-    wall = time.perf_counter() - t0
-    be.close()
-    return np.array(rows), wall
+    try:
+        rows, wall, stepping = simulate(spec, be)
+    except BlowUp as exc:
+        return None, {"status": f"blew up: {str(exc).splitlines()[0]}"}
+    finally:
+        be.close()
+    summary = summarize(spec, rows)
+    steps = rows[-1]["step"]
+    curve = np.vstack([[r["time"] for r in rows], curve_of(case, rows)])
+    # the cost is the stepping: the fine output's measures (hull, stress, fragments every
+    # 1.28e-6 s) would otherwise weigh on the coarse steps far more than a study's output does
+    return curve, {"status": "ok", "wall_s": stepping, "wall_with_measures_s": wall,
+                   "n_steps": steps, "particle_steps_per_s": spec.n_mobile * steps / stepping,
+                   **{s: summary.get(s) for s in case.scalars}}
 
 
-def workprecision(out):
+def run_case(name, out=OUT):
+    """Run one scene's methods; write the raw runs (wp_NAME.csv) and their curves (npz)."""
+    case = CASES[name]
     os.makedirs(out, exist_ok=True)
-    ref, wall_ref = _run("reference", 5e-9)
-    methods = [("reference", dt, 1) for dt in (1e-8, 2e-8, 4e-8, 8e-8, 1.6e-7)]
-    methods += [("yade", 8e-8, k) for k in (1, 2, 5, 10, 20)]
-    methods += [("yade", 1.6e-7, k) for k in (1, 5)]
-    rows = [{"method": "reference", "dt": 5e-9, "k": 1, "wall_s": wall_ref, "rel_L2_error": 0.0,
-             "peak_error": 0.0}]
-    for backend, dt, k in methods:
-        s, wall = _run(backend, dt, k)
-        rows.append({"method": backend, "dt": dt, "k": k, "wall_s": wall,
-                     "rel_L2_error": float(np.linalg.norm(s - ref) / np.linalg.norm(ref)),
-                     "peak_error": float(abs(s.max() - ref.max()) / abs(ref.max()))})
-        print(rows[-1], flush=True)
-    # observed order in dt from the reference sequence (log-log slope)
-    seq = [r for r in rows if r["method"] == "reference" and r["dt"] > 5e-9]
-    slope = np.polyfit(np.log([r["dt"] for r in seq]), np.log([r["rel_L2_error"] for r in seq]), 1)[0]
-    _write(out, rows, slope)
-    return 0
+    ms = methods(case)
+    recs, curves = [], {}
+    t_start = time.perf_counter()
+    for i, (label, backend, f, k, pert) in enumerate(ms):
+        dt = f * case.dt0
+        curve, rec = run_one(case, backend, dt, k, pert)
+        run_id = f"run{i:02d}"
+        rec.update(run=run_id, method=label, backend=backend, dt=dt, dt_over_dt0=f, k=k,
+                   perturbation=pert)
+        if curve is not None:
+            curves[run_id] = curve
+        recs.append(rec)
+        el = time.perf_counter() - t_start
+        print(f"[{name} {i + 1}/{len(ms)}] {label:22s} {backend:9s} dt = {dt:.3g} s k = {k:2d}: "
+              f"{rec['status']}, wall {rec.get('wall_s', float('nan')):.1f} s; elapsed {el:.0f} s",
+              flush=True)
+    import pandas as pd
+    np.savez(os.path.join(out, f"wp_{name}_curves.npz"), **curves)
+    tmp = os.path.join(out, f"wp_{name}.csv.tmp")
+    pd.DataFrame(recs).to_csv(tmp, index=False)
+    os.replace(tmp, os.path.join(out, f"wp_{name}.csv"))
 
 
-def _write(out, rows, slope):
+# ------------------------------------------------------------------ analysis
+def _rel_l2(y, ref, n):
+    n = min(n, len(y), len(ref))
+    den = np.linalg.norm(ref[:n])
+    return float(np.linalg.norm(y[:n] - ref[:n]) / den) if den > 0 else math.nan
+
+
+def analyse(name, out=OUT):
+    """Errors of every run against the converged one, the chaotic floor from the perturbed
+    twins, and the deterministic window (until a twin departs by DEPART of the curve's max)."""
+    import pandas as pd
+    case = CASES[name]
+    df = pd.read_csv(os.path.join(out, f"wp_{name}.csv"))
+    curves = np.load(os.path.join(out, f"wp_{name}_curves.npz"))
+    conv = df[df.method == "converged"].iloc[0]
+    ref = curves[conv.run][1]
+    twin = df[(df.method == "YADE k = 1, dt sweep") & (df.dt_over_dt0 == 1)].iloc[0]
+    y_twin = curves[twin.run][1]
+    scale = np.nanmax(np.abs(y_twin))
+    n_window = len(y_twin)
+    floors = {"curve": 0.0, "window": 0.0}
+    floors.update({s: 0.0 for s in case.scalars})
+    reps = df[df.method == "chaos floor"]
+    y = curves[reps[reps.perturbation == 1].iloc[0].run][1]
+    m = min(len(y), len(y_twin))
+    gone = np.nonzero(np.abs(y[:m] - y_twin[:m]) > DEPART * scale)[0]
+    n_window = int(gone[0]) if len(gone) else m
+    for _, r in reps.iterrows():
+        y = curves[r.run][1]
+        floors["curve"] = max(floors["curve"], _rel_l2(y, y_twin, len(y)))
+        floors["window"] = max(floors["window"], _rel_l2(y, y_twin, n_window))
+        for s in case.scalars:
+            floors[s] = max(floors[s], abs(r[s] - twin[s]) / abs(conv[s]))
+    t_window = float(curves[conv.run][0][min(n_window, len(ref)) - 1])
+    df["dt_accepted"] = df.dt <= largest_safe_dt(case) * (1 + 1e-9)
+    errs = []
+    for _, r in df.iterrows():
+        e = {}
+        if r.status == "ok":
+            y = curves[r.run][1]
+            e["curve_error"] = _rel_l2(y, ref, len(y))
+            e["window_error"] = _rel_l2(y, ref, n_window)
+            for s in case.scalars:
+                e[f"{s}_error"] = abs(r[s] - conv[s]) / abs(conv[s]) if conv[s] else math.nan
+        errs.append(e)
+    df = pd.concat([df, pd.DataFrame(errs)], axis=1)
+    return df, floors, t_window, float(curves[conv.run][0][-1])
+
+
+def largest_safe_dt(case: WPCase):
+    """What the dt check accepts on this scene (safety x critical): a recommendation must be
+    a setting a user can run without the override."""
+    from .runner import make_backend
+    be = make_backend(make_spec(case, case.dt0, 1), "reference")
+    be.close()
+    return be.dt_report.safe_dt
+
+
+def dt_sequence(df):
+    """The k = 1 dt sweeps of both backends, one run per dt (same scheme: the reference's where
+    both ran), without the converged run."""
+    seq = df[df.method.str.endswith("dt sweep") & (df.status == "ok")]
+    seq = seq.sort_values("backend").drop_duplicates("dt_over_dt0")   # "reference" < "yade"
+    return seq.sort_values("dt")
+
+
+def observed_order(df, col="window_error"):
+    """Slope of log(error) against log(dt) over dt <= dt0 (the asymptotic range), and
+    Richardson's estimate of the converged run's own error from the finest pair."""
+    seq = dt_sequence(df)
+    seq = seq[(seq.dt_over_dt0 <= 1) & (seq[col] > 0)]
+    if len(seq) < 2:
+        return math.nan, math.nan
+    p = float(np.polyfit(np.log(seq.dt), np.log(seq[col]), 1)[0])
+    if p < 0.5:          # no convergence visible above the floor: nothing to extrapolate
+        return p, math.nan
+    e_fine = float(seq[col].iloc[0])            # error of dt0/4 against dt0/8
+    return p, e_fine / (2 ** p - 1)
+
+
+def cheapest(df, err_col, tol):
+    ok = df[(df.status == "ok") & ~df.method.isin(["converged", "chaos floor"]) & df.dt_accepted
+            & (df[err_col] <= tol)]
+    return None if ok.empty else ok.sort_values("wall_s").iloc[0]
+
+
+def _describe(r):
+    return f"{r['backend']}, dt = {r['dt']:.3g} s, k = {int(r['k'])} ({r['wall_s']:.1f} s)"
+
+
+def summary(out=OUT):
+    """Per scene: the error table (wp_NAME_errors.csv), its figure, and the cheapest setting
+    that reaches 1 % and 5 % for each error; an error is resolvable only above the floor, so
+    the target is max(tolerance, floor) and the floor is listed beside it."""
+    import pandas as pd
+    rows, text = [], []
+    for name, case in CASES.items():
+        if not os.path.exists(os.path.join(out, f"wp_{name}.csv")):
+            continue
+        df, floors, t_win, t_end = analyse(name, out)
+        _write_csv(df, os.path.join(out, f"wp_{name}_errors.csv"))
+        p, e_conv = observed_order(df)
+        p_scalar, _ = observed_order(df, f"{case.scalars[0]}_error")
+        plot_scene(out, name, case, df, floors, p, t_win)
+        conv = df[df.method == "converged"].iloc[0]
+        for col, fl in floors.items():
+            err_col = f"{col}_error"
+            for tol in (0.01, 0.05):
+                best = cheapest(df, err_col, max(tol, fl))
+                rows.append({"scene": name, "error_of": col, "tolerance": tol, "chaos_floor": fl,
+                             "target": max(tol, fl),
+                             "cheapest": "none" if best is None else _describe(best),
+                             "its_error": None if best is None else best[err_col],
+                             "converged_run": _describe(conv)})
+        own = (f"converged run's own error ~{e_conv:.1e}" if math.isfinite(e_conv)
+               else "no dt convergence visible above the floor")
+        text.append(f"{name}: deterministic window 0 - {t_win * 1e3:.3g} ms of {t_end * 1e3:.3g} ms; "
+                    f"observed order in dt over it {p:.2f} (of {case.scalars[0]}: {p_scalar:.2f}); "
+                    f"{own}; floors: " + ", ".join(f"{k} {v:.1e}" for k, v in floors.items()))
+    plot_convergence(out)
+    tab = pd.DataFrame(rows)
+    _write_csv(tab, os.path.join(out, "workprecision_summary.csv"))
+    with open(os.path.join(out, "workprecision_summary.txt.tmp"), "w") as fh:
+        fh.write("\n".join(text) + "\n\n" + tab.to_string(index=False) + "\n")
+    os.replace(os.path.join(out, "workprecision_summary.txt.tmp"),
+               os.path.join(out, "workprecision_summary.txt"))
+    print(open(os.path.join(out, "workprecision_summary.txt")).read())
+
+
+def _write_csv(df, path):
+    df.to_csv(path + ".tmp", index=False)
+    os.replace(path + ".tmp", path)
+
+
+LINE_STYLE = {"reference, dt sweep": "o-", "YADE k = 1, dt sweep": "s-", "YADE dt0, k sweep": "^-",
+              "YADE 2 dt0, k sweep": "v-"}
+
+
+def _savefig(fig, path):
+    fig.savefig(path + ".tmp.png", dpi=120, bbox_inches="tight")
+    os.replace(path + ".tmp.png", path)
+
+
+def plot_scene(out, name, case, df, floors, p, t_win):
+    """Two panels, one idea: error against wall time, for the curve over the deterministic
+    window and for the paper's scalar, each with its chaotic floor."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import pandas as pd
-    df = pd.DataFrame(rows)
-    df.to_csv(os.path.join(out, "workprecision_compression.csv.tmp"), index=False)
-    os.replace(os.path.join(out, "workprecision_compression.csv.tmp"),
-               os.path.join(out, "workprecision_compression.csv"))
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    for (method, k_fixed), grp in (
-            (("reference", None), df[(df.method == "reference") & (df.dt > 5e-9)]),
-            (("yade", 8e-8), df[(df.method == "yade") & (df.dt == 8e-8)]),
-            (("yade", 1.6e-7), df[(df.method == "yade") & (df.dt == 1.6e-7)])):
-        if grp.empty:
-            continue
-        lab = ("reference, dt sweep 1e-8 - 1.6e-7 s" if method == "reference"
-               else f"YADE, dt = {k_fixed:g} s, k = {', '.join(str(int(k)) for k in grp.k)}")
-        ax.loglog(grp.wall_s, np.maximum(grp.rel_L2_error, 1e-12), "o-", label=lab)
-    ax.axhline(0.01, color="0.6", ls=":", lw=1)
-    ax.axhline(0.05, color="0.6", ls="--", lw=1)
-    ax.set_xlabel("wall time (s)")
-    ax.set_ylabel("relative L2 error of sigma_zz(t) (-)")
-    ax.set_title(f"work-precision, wet compression (60 grains, 0.4 ms); "
-                 f"observed order in dt: {slope:.2f}", fontsize=9)
-    ax.legend(fontsize=7)
-    fig.savefig(os.path.join(out, "workprecision_compression.png"), dpi=120, bbox_inches="tight")
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
+    ylabel = {"sigma_zz": "sigma_zz(t)", "E_cx_over_Ep0": "E_cx(t) / E_p0"}[case.curve]
+    panels = [("window", f"rel. L2 error of {ylabel}, t < {t_win * 1e3:.3g} ms (-)"),
+              (case.scalars[0], f"relative error of {case.scalars[0]} (-)")]
+    for ax, (col, lab) in zip(axes, panels):
+        for method, style in LINE_STYLE.items():
+            g = df[(df.method == method) & (df.status == "ok")]
+            if g.empty:
+                continue
+            e = np.maximum(g[f"{col}_error"], 1e-5)
+            ax.loglog(g.wall_s, e, style, label=method)
+            for (_, r), ei in zip(g.iterrows(), e):
+                tag = f"k={int(r.k)}" if "k sweep" in method else f"{r.dt_over_dt0:g}dt0"
+                tag += "" if r.dt_accepted else " (refused)"
+                ax.annotate(tag, (r.wall_s, ei), fontsize=6, xytext=(3, 3), textcoords="offset points")
+        ax.axhline(max(floors[col], 1e-5), color="C3", lw=1.2,
+                   label=f"chaotic floor (twins with one grain moved by {', '.join(f'{x:g}' for x in TWIN_SHIFTS)} d)")
+        ax.axhline(0.01, color="0.6", ls=":", lw=1, label="1 %")
+        ax.axhline(0.05, color="0.6", ls="--", lw=1, label="5 %")
+        ax.set_xlabel("wall time of the run (s, one core)")
+        ax.set_ylabel(lab)
+    blown = df[df.status != "ok"]
+    extra = "" if blown.empty else "; unstable: " + ", ".join(
+        f"{r.backend} {r.dt_over_dt0:g} dt0" for _, r in blown.iterrows())
+    fig.suptitle(f"work-precision, {name}: dt0 = {case.dt0:g} s, converged = YADE at dt0/8; "
+                 f"order in dt {p:.2f}{extra}\n(refused: above the dt check's limit, runs only "
+                 "with the override)", fontsize=9)
+    axes[0].legend(fontsize=7)
+    _savefig(fig, os.path.join(out, f"workprecision_{name}.png"))
     plt.close(fig)
-    with open(os.path.join(out, "workprecision_summary.txt"), "w") as f:
-        f.write(f"observed order in dt (reference, rel. L2 of sigma_zz): {slope:.2f}\n")
-        for tol in (0.01, 0.05):
-            ok = df[(df.rel_L2_error <= tol) & (df.dt > 5e-9)]
-            best = ok.sort_values("wall_s").head(1)
-            f.write(f"cheapest setting within {tol:.0%}: " + (
-                "none" if best.empty else
-                f"{best.method.iloc[0]}, dt = {best.dt.iloc[0]:g} s, k = {int(best.k.iloc[0])}, "
-                f"{best.wall_s.iloc[0]:.2f} s") + "\n")
-    print(open(os.path.join(out, "workprecision_summary.txt")).read())
+
+
+def plot_convergence(out):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.0, 4.4))
+    for i, name in enumerate(CASES):
+        if not os.path.exists(os.path.join(out, f"wp_{name}.csv")):
+            continue
+        df, floors, t_win, _ = analyse(name, out)
+        g = dt_sequence(df)
+        g = g[g.status == "ok"]
+        ax.loglog(g.dt_over_dt0, np.maximum(g.window_error, 1e-6), "o-", color=f"C{i}",
+                  label=f"{name}: curve, t < {t_win * 1e3:.2g} ms")
+        s0 = CASES[name].scalars[0]
+        ax.loglog(g.dt_over_dt0, np.maximum(g[f"{s0}_error"], 1e-6), "x--", color=f"C{i}",
+                  label=f"{name}: {s0}")
+        ax.axhline(max(floors["window"], 1e-6), color=f"C{i}", lw=0.8, ls=":")
+    x = np.array([0.25, 4])
+    ax.loglog(x, 0.01 * x, "k-", lw=0.8, label="first order")
+    ax.loglog(x, 0.01 * x ** 2, "k--", lw=0.8, label="second order")
+    ax.set_xlabel("dt / dt0 (dt0 = the study's step)")
+    ax.set_ylabel("relative error against dt0/8 (-)")
+    ax.set_title("convergence in dt, k = 1 (dotted: chaotic floors of the curves)", fontsize=9)
+    ax.legend(fontsize=7)
+    _savefig(fig, os.path.join(out, "convergence_dt.png"))
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python3 -m wetlib.workprecision")
+    ap.add_argument("what", choices=["run", "summary"])
+    ap.add_argument("scene", nargs="?", choices=list(CASES))
+    a = ap.parse_args(argv)
+    if a.what == "run":
+        if not a.scene:
+            ap.error("run needs a scene: " + ", ".join(CASES))
+        run_case(a.scene)
+    else:
+        summary()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -77,6 +77,7 @@ class LiquidEngine:
         self.timers = None                        # dict phase -> seconds, when profiling
         self.last = None
         self.calls = 0
+        self.error = None                         # an exception raised inside YADE's step
 
     def _positions(self):
         """Positions of the n spheres: YADE's C++ coordsAndDisplacements, one call per axis
@@ -121,6 +122,15 @@ class LiquidEngine:
         return t0
 
     def __call__(self):
+        # YADE's PyRunner prints an exception and carries on without our forces: keep it and
+        # stop the run instead, so that advance() raises it (no silent force-free steps)
+        try:
+            self._forces()
+        except BaseException as exc:      # noqa: BLE001 - re-raised by YadeBackend.advance
+            self.error = exc
+            O.pause()
+
+    def _forces(self):
         # YADE's PyRunner calls this every k-th step (iterPeriod = k)
         self.calls += 1
         t = time.perf_counter() if self.timers is not None else 0.0
@@ -164,10 +174,14 @@ class YadeBackend:
         mobile = ~spec.fixed
         d_mean = 2 * float(np.mean(spec.radii[mobile]))
         self.delta0 = p.liquid.delta0_rel * d_mean
-        self.dt_report = check_timestep(
-            critical_timesteps(spec.radii[mobile], p.material, p.liquid, p.numerics, self.delta0,
-                               has_walls=bool(spec.walls) or bool(spec.fixed.any())),
-            allow_unsafe=p.numerics.allow_unsafe_dt)
+        rep = critical_timesteps(spec.radii[mobile], p.material, p.liquid, p.numerics, self.delta0,
+                                 has_walls=bool(spec.walls) or bool(spec.fixed.any()))
+        k = int(p.numerics.bridge_every)
+        if k > 1 and "lubrication" in rep.terms:
+            # the liquid engine's force is computed every k steps and held (setPermF): for the
+            # explicit lubrication update that is a step of k dt, stable below 2 m* / c_lub
+            rep.terms[f"lubrication held {k} steps"] = rep.terms["lubrication"] / k
+        self.dt_report = check_timestep(rep, allow_unsafe=p.numerics.allow_unsafe_dt)
         mat = O.materials.append(yade_material(p))
         if spec.period_y:
             lo = np.min(spec.pos - spec.radii[:, None], axis=0)
@@ -253,13 +267,28 @@ class YadeBackend:
         return O.iter
 
     def advance(self, n_steps):
-        """Run n steps; the last one samples the pair forces between the law and Newton."""
+        """Run n steps; the last one samples the pair forces between the law and Newton.
+
+        O.step() in a Python loop, not O.run(n, True): the latter waits by polling every
+        40 ms (measured: 40 ms a call whatever n), and its worker thread costs more per step
+        than the loop does (28 against 7 us a step on 60 grains). A loop also stops at once
+        when the liquid engine fails."""
         n_steps = int(n_steps)
-        if n_steps > 1:
-            O.run(n_steps - 1, True)
-        O.engines = self.engines[:-1] + [self._sampler, self.newton]
-        O.run(1, True)
-        O.engines = self.engines
+        step = O.step
+        for _ in range(n_steps - 1):
+            step()
+            if self.liquid is not None and self.liquid.error is not None:
+                break
+        else:
+            self.sample = None
+            O.engines = self.engines[:-1] + [self._sampler, self.newton]
+            step()
+            O.engines = self.engines
+        if self.liquid is not None and self.liquid.error is not None:
+            raise RuntimeError(f"the liquid-bridge engine failed at step {O.iter} "
+                               f"(t = {O.time:.4e} s): {self.liquid.error!r}") from self.liquid.error
+        if self.sample is None:
+            raise RuntimeError(f"the force sampler failed at step {O.iter}: see YADE's message above")
         self.check()
 
     def check(self):
