@@ -183,3 +183,21 @@ def test_unsafe_override_blowup_is_reported_not_written(tmp_path):
     with pytest.raises(BlowUp, match=r"at step \d+ .*critical step of the '\w+' term.*reduce dt"):
         run_scene(spec, "reference", str(tmp_path / "boom"), progress=False)
     assert not os.listdir(tmp_path)
+
+
+@pytest.mark.skipif("yade" not in BACKENDS, reason="YADE not installed")
+def test_yade_periodic_cell_holds_a_tall_column():
+    # YADE's collider refuses a body larger than half the cell; the back wall's boxes are
+    # twice the column's height, so a tall column (a = 4 at study size is ~45 mm) needs a cell
+    # sized from them. One grain 30 mm up: the old cell (4 x span + 5 cm) failed here.
+    from wetlib.runner import make_backend
+    from wetlib.scenes import SceneSpec, WallSpec
+    spec = SceneSpec("column", np.array([[1e-3, 2.5e-3, 0.03], [1e-3, 2.5e-3, 5e-4]]),
+                     np.array([5e-4, 5e-4]), DRY, duration=1e-6, output_dt=1e-7,
+                     walls=[WallSpec((0, 0, 0), (1, 0, 0), name="back")], gravity=(0, 0, -9.81),
+                     period_y=5e-3, stress_volume="none")
+    be = make_backend(spec, "yade")
+    be.advance(3)
+    pos, vel, _, _ = be.state()
+    assert np.allclose(vel[:, 2], -9.81 * 3 * DRY.numerics.dt)   # both in free fall
+    be.close()

@@ -9,9 +9,9 @@ goes unstable, found by bisection on both backends. Three tests:
   * lubrication: the same pair approaching through the lubrication film;
   * persistent: one grain pressed onto a wall by a body force that holds it at an overlap of
     1e-3 R, so that its contact never opens, nudged normally and tangentially by 1 % of that
-    overlap (in velocity, times omega_n): the linear
-    stability of the spring-dashpot and tangential spring themselves, the case SPEC's formula
-    predicts.
+    overlap (in velocity, times omega_n): the linear stability of the spring-dashpot and the
+    tangential spring themselves, the case SPEC's formula predicts (the wet case wets the
+    wall, so that the bridge's capillary and lubrication forces act on the contact too).
 "Unstable" means the kinetic energy grows past 10 x (collision; the capillary pull adds a few
 per cent) or 100 x (persistent) its initial value, or the state is no longer finite.
 """
@@ -47,7 +47,8 @@ CASES = [
     ("kn_x1e4_persistent", {"kn": 1e10, "kt": 8e9}, {"gamma_s": 0.0, "eta": 0.0}, R0, 0.0, "persistent"),
     ("d_over_10_persistent", {}, {"gamma_s": 0.0, "eta": 0.0}, R0 / 10, 0.0, "persistent"),
     ("heavy_x1e3_persistent", {"rho": 2650e3}, {"gamma_s": 0.0, "eta": 0.0}, R0, 0.0, "persistent"),
-    ("water_persistent", {}, {"gamma_s": 0.072, "eta": 1e-3}, R0, 0.0, "persistent"),
+    ("water_persistent", {}, {"gamma_s": 0.072, "eta": 1e-3, "wet_walls": True}, R0, 0.0,
+     "persistent"),
 ]
 OVERLAP_REL = 1e-3         # the persistent contact's rest overlap / R (small: linear geometry)
 GROWTH = {"collision": 10.0, "lubrication": 10.0, "persistent": 100.0}

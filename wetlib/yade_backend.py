@@ -189,7 +189,10 @@ class YadeBackend:
             span = hi - lo
             O.periodic = True
             # periodic along y only in effect: x and z cells far larger than the scene
-            O.cell.setBox(3 * span[0] + 0.05, spec.period_y, 4 * span[2] + 0.05)
+            # (YADE's collider refuses any body larger than half the cell: the z size must
+            # exceed twice the back wall's height, 2 x 2 _wall_half_height, with a margin)
+            O.cell.setBox(3 * span[0] + 0.05, spec.period_y,
+                          max(4 * span[2] + 0.05, 5 * self._wall_half_height()))
         bodies = []
         for k in range(n):
             b = utils.sphere(tuple(spec.pos[k]), float(spec.radii[k]), material=mat,
@@ -236,6 +239,11 @@ class YadeBackend:
             self.liquid.wet(V_solid)
         self.sample = None
 
+    def _wall_half_height(self):
+        """Half height of a periodic scene's wall boxes (centred on z = 0): twice the highest
+        grain, so that the wall covers the column."""
+        return 2 * float(np.max(self.spec.pos[:, 2]) + 1e-3)
+
     def _add_wall(self, w, mat):
         axis, sense = _AXIS[tuple(int(round(c)) for c in w.normal)]
         if not self.spec.period_y:
@@ -248,7 +256,7 @@ class YadeBackend:
             raise ValueError("periodic scenes support walls normal to x only")
         t = 2 * float(self.spec.radii.max())
         Ly = self.spec.period_y
-        zc, hz = 0.0, 2 * float(np.max(self.spec.pos[:, 2]) + 1e-3)
+        zc, hz = 0.0, self._wall_half_height()
         ids = []
         for yc in (Ly / 6, Ly / 2, 5 * Ly / 6):
             xc = w.point[0] - sense * t
