@@ -269,7 +269,7 @@ def _lube_plot(base, runs):
     ax.set_xlabel("aspect ratio a = H0 / L0 (-)")
     ax.set_ylabel("runout (L - L0) / L0 (-)")
     ax.set_title("dry column collapse against the planar scaling", fontsize=9)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="lower right")
     _save(fig, os.path.join(base, "collapse_runout_scaling.png"))   # atomic: temporary name, then rename
 
 
