@@ -133,7 +133,10 @@ def _save(fig, path):
     save(fig, path)
 
 
-def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time (ms)", norm=None):
+def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time (ms)", norm=None,
+            label=None, xfun=None):
+    """One curve a row; norm(ts, run) divides the column, label(run) names the curve (default:
+    the row's liquid), xfun(ts, run) gives the abscissa (default: time x xscale)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -142,9 +145,11 @@ def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time
         if rid not in runs:
             continue
         ts = runs[rid]["ts"]
-        y = ts[col] / (norm(ts) if norm else 1.0)
-        lab = ", ".join(f"{k} = {v:g}" for k, v in runs[rid]["row"]["liquid"].items()) or "default"
-        ax.plot(ts["time"] * xscale, _smooth(y), label=f"{lab} ({runs[rid]['meta']['backend']})")
+        y = ts[col] / (norm(ts, runs[rid]) if norm else 1.0)
+        lab = label(runs[rid]) if label else (
+            ", ".join(f"{k} = {v:g}" for k, v in runs[rid]["row"]["liquid"].items()) or "default")
+        x = xfun(ts, runs[rid]) if xfun else ts["time"] * xscale
+        ax.plot(x, _smooth(y), label=lab if label else f"{lab} ({runs[rid]['meta']['backend']})")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
@@ -197,9 +202,17 @@ def figure(name, quick):
         _curves(base, "fig4_impact_stress.png", runs, ids, "sigma_zz",
                 "mean vertical stress sigma_zz (Pa), running mean",
                 "Fig. 4: impact at 1 m/s, for each surface tension")
+        # the inertial scale rho v^2 and the time in units of D / v: curves of all speeds
+        # overlay where the impact is inertial, and part where cohesion matters (slow impacts)
+        speed = lambda r: r["row"]["scene_kwargs"]["speed"]
         _curves(base, "impact_speed_stress.png", runs,
                 [r for r in ("g072_v05", "g072_v1", "g072_v2", "g072_v4") if r in gam], "sigma_zz",
-                "sigma_zz (Pa), running mean", "impact of a water-wet aggregate: impact speeds 0.5-4 m/s")
+                "sigma_zz / (rho v^2) (-), running mean",
+                "impact of a water-wet aggregate at 0.5-4 m/s, in inertial units",
+                norm=lambda ts, r: r["meta"]["params"]["material"]["rho"] * speed(r) ** 2,
+                label=lambda r: f"v = {speed(r):g} m/s ({r['meta']['backend']})",
+                xfun=lambda ts, r: ts["time"] * speed(r) / r["meta"]["derived"]["scene"]["diameter"],
+                xlabel="time x v / D (-)")
         extra = {}
         diff = _backend_pair(runs, "g072_v1", "g072_v1_ref", "sigma_zz")
         if diff is not None:
@@ -207,7 +220,7 @@ def figure(name, quick):
         _table(base, name, runs, extra)
     elif name == "collapse":
         ids = [r for r in ("dry_a2", "g010_a2", "g025_a2", "g050_a2", "g072_a2") if r in gam]
-        ep0 = lambda ts: ts["E_p"].iloc[0]
+        ep0 = lambda ts, r: ts["E_p"].iloc[0]
         _curves(base, "fig6a_collapse_Ecx.png", runs, ids, "E_cx", "E_cx / E_p0 (-)",
                 "Fig. 6a: horizontal kinetic energy, column a = 2", xscale=1, xlabel="time (s)", norm=ep0)
         _curves(base, "fig6b_collapse_Ecz.png", runs, ids, "E_cz", "E_cz / E_p0 (-)",
