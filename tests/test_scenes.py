@@ -201,3 +201,23 @@ def test_yade_periodic_cell_holds_a_tall_column():
     pos, vel, _, _ = be.state()
     assert np.allclose(vel[:, 2], -9.81 * 3 * DRY.numerics.dt)   # both in free fall
     be.close()
+
+
+@pytest.mark.skipif("yade" not in BACKENDS, reason="YADE not installed")
+def test_yade_liquid_engine_failure_stops_the_run():
+    # YADE's PyRunner prints an exception and goes on without the forces; ours must stop the
+    # run and raise, naming the step, instead of yielding a silently force-free run
+    from wetlib.runner import make_backend
+    from wetlib.scenes import SceneSpec
+    p = Params(liquid=Liquid(gamma_s=0.072, V_b=1e-12))
+    spec = SceneSpec("pair", np.array([[0.0, 0, 0], [1e-3, 0, 0]]), np.array([5e-4, 5e-4]), p,
+                     duration=1e-6, output_dt=1e-7)
+    be = make_backend(spec, "yade")
+    be.advance(2)
+
+    def boom():
+        raise ValueError("injected failure")
+    be.liquid._forces = boom
+    with pytest.raises(RuntimeError, match="liquid-bridge engine failed at step .*injected failure"):
+        be.advance(5)
+    be.close()
