@@ -22,7 +22,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # scene, defaults at study size, defaults at QUICK=1, the numerics (study size, QUICK=1).
 # Study size takes the liquid engine every k = 10 steps: `make workprecision` measured its
 # error on compression and impact within the chaotic floor and below 1 % on the peak stress,
-# for 2.6x less run time. The QUICK rows keep k = 1 (their committed results were run so).
+# for 2.9x less run time (make bench). The QUICK rows keep k = 1 (their committed results
+# were run so).
 # The collapse keeps k = 1: its wet rows are outside what the work-precision study covers.
 STUDIES = {
     "compression": ("compression", dict(n=1000, wall_speed=0.05, strain=0.3),
