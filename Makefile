@@ -40,7 +40,7 @@ demo: setup
 bench: setup
 	$(PY) -m wetlib bench --out results/bench
 
-# One target a scene (make -j2 runs two side by side: measured to scale at efficiency 0.99),
+# One target a scene (make -j2 runs two side by side: measured to scale at efficiency 0.95),
 # re-run when the sweep's code changes; the summary and figures are redrawn after them.
 WP_SCENES := compression impact collapse
 WP_DIR    := results/workprecision

@@ -10,11 +10,13 @@ import pytest
 
 from wetlib.stability import CASES, case_params, observed_limit, override_outcome
 from wetlib.timestep import critical_timesteps
+from wetlib.yade_env import yade_available
 
 PERSISTENT = {c[0]: c for c in CASES if c[5] == "persistent"}
+BACKENDS = ["reference"] + (["yade"] if yade_available() else [])
 
 
-@pytest.mark.parametrize("backend", ["reference", "yade"])
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("case", ["table1_persistent", "kn_x100_persistent"])
 def test_persistent_contact_goes_unstable_at_the_predicted_step(case, backend):
     name, mat, liq, R, v, test = PERSISTENT[case]
@@ -35,6 +37,7 @@ def test_override_past_the_limit_stops_with_a_clear_error():
     assert "at step" in msg and "'tangential' term" in msg and "reduce dt" in msg
 
 
+@pytest.mark.skipif("yade" not in BACKENDS, reason="YADE not installed")
 def test_multirate_lubrication_is_checked_at_k_dt():
     # YADE's liquid engine holds its force for k steps: for the explicit lubrication update
     # the step is k dt. eta = 1 Pa s, R = 0.5 mm: 2 m*/c_lub = 1.2e-6 s, so k = 1 is accepted
