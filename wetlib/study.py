@@ -34,8 +34,6 @@ STUDIES = {
     "collapse": ("column", dict(n=3000, width_y=5e-3), dict(n=200, duration=0.05),
                  (dict(dt=1.5e-7), dict(dt=1.5e-7))),
 }
-SCENE_KEYS = {"wall_speed", "strain", "speed", "aspect", "duration", "duration_factor", "n",
-              "width_y"}
 LIQUID_KEYS = {"gamma_s", "eta"}
 
 

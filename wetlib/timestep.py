@@ -69,12 +69,14 @@ class TimeStepReport:
 
 
 def critical_timesteps(radii, material: Material, liquid: Liquid, numerics: Numerics,
-                       delta0: float, has_walls: bool) -> TimeStepReport:
+                       delta0: float, has_walls: bool, liquid_hold: int = 1) -> TimeStepReport:
     """Evaluate every critical-step term for the smallest reduced mass of the scene.
 
     radii: radii of the mobile particles. Walls and fixed spheres pair with a
     particle of mass m (m* = m); two particles give m* = m_i m_j / (m_i + m_j).
-    The lubrication term uses c_lub at contact, R of the same pair.
+    The lubrication term uses c_lub at contact, R of the same pair. liquid_hold = k when
+    the liquid forces are computed every k steps and held in between (YADE's multi-rate
+    engine): the explicit lubrication update then steps by k dt, stable below 2 m*/c_lub.
     """
     radii = np.sort(np.asarray(radii, dtype=float))
     m = sphere_mass(radii, material.rho)
@@ -91,6 +93,8 @@ def critical_timesteps(radii, material: Material, liquid: Liquid, numerics: Nume
     if liquid.eta > 0:
         terms["lubrication"] = min(2.0 * ms / float(lubrication_coefficient(Rb, liquid.eta, 0.0, delta0))
                                    for ms, Rb in cands)
+        if liquid_hold > 1:
+            terms[f"lubrication held {liquid_hold} steps"] = terms["lubrication"] / liquid_hold
     return TimeStepReport(terms, m_star, numerics.dt, numerics.dt_safety)
 
 

@@ -11,6 +11,7 @@ import os
 
 import numpy as np
 
+from .plots import _save
 from .workprecision import CASES, DEPART, OUT, TWIN_SHIFTS, WPCase, make_spec
 
 
@@ -151,11 +152,6 @@ LINE_STYLE = {"reference, dt sweep": "o-", "YADE k = 1, dt sweep": "s-", "YADE d
               "YADE 2 dt0, k sweep": "v-"}
 
 
-def _savefig(fig, path):
-    fig.savefig(path + ".tmp.png", dpi=120, bbox_inches="tight")
-    os.replace(path + ".tmp.png", path)
-
-
 def plot_scene(out, name, case, df, floors, p, t_win):
     """Two panels, one idea: error against wall time, for the curve over the deterministic
     window and for the paper's scalar, each with its chaotic floor."""
@@ -190,8 +186,7 @@ def plot_scene(out, name, case, df, floors, p, t_win):
                  f"order in dt {p:.2f}{extra}\n(refused: above the dt check's limit, runs only "
                  "with the override)", fontsize=9)
     axes[0].legend(fontsize=7)
-    _savefig(fig, os.path.join(out, f"workprecision_{name}.png"))
-    plt.close(fig)
+    _save(fig, os.path.join(out, f"workprecision_{name}.png"))   # atomic, closes the figure
 
 
 def plot_convergence(out):
@@ -218,7 +213,6 @@ def plot_convergence(out):
     ax.set_ylabel("relative error against dt0/8 (-)")
     ax.set_title("convergence in dt, k = 1 (dotted: chaotic floors of the curves)", fontsize=9)
     ax.legend(fontsize=7)
-    _savefig(fig, os.path.join(out, "convergence_dt.png"))
-    plt.close(fig)
+    _save(fig, os.path.join(out, "convergence_dt.png"))
 
 

@@ -174,14 +174,12 @@ class YadeBackend:
         mobile = ~spec.fixed
         d_mean = 2 * float(np.mean(spec.radii[mobile]))
         self.delta0 = p.liquid.delta0_rel * d_mean
-        rep = critical_timesteps(spec.radii[mobile], p.material, p.liquid, p.numerics, self.delta0,
-                                 has_walls=bool(spec.walls) or bool(spec.fixed.any()))
-        k = int(p.numerics.bridge_every)
-        if k > 1 and "lubrication" in rep.terms:
-            # the liquid engine's force is computed every k steps and held (setPermF): for the
-            # explicit lubrication update that is a step of k dt, stable below 2 m* / c_lub
-            rep.terms[f"lubrication held {k} steps"] = rep.terms["lubrication"] / k
-        self.dt_report = check_timestep(rep, allow_unsafe=p.numerics.allow_unsafe_dt)
+        # the liquid engine's forces are computed every k steps and held (setPermF)
+        self.dt_report = check_timestep(
+            critical_timesteps(spec.radii[mobile], p.material, p.liquid, p.numerics, self.delta0,
+                               has_walls=bool(spec.walls) or bool(spec.fixed.any()),
+                               liquid_hold=int(p.numerics.bridge_every)),
+            allow_unsafe=p.numerics.allow_unsafe_dt)
         mat = O.materials.append(yade_material(p))
         if spec.period_y:
             lo = np.min(spec.pos - spec.radii[:, None], axis=0)
@@ -282,19 +280,19 @@ class YadeBackend:
         than the loop does (28 against 7 us a step on 60 grains). A loop also stops at once
         when the liquid engine fails."""
         n_steps = int(n_steps)
-        step = O.step
+        step, liquid = O.step, self.liquid
         for _ in range(n_steps - 1):
             step()
-            if self.liquid is not None and self.liquid.error is not None:
+            if liquid is not None and liquid.error is not None:
                 break
         else:
             self.sample = None
             O.engines = self.engines[:-1] + [self._sampler, self.newton]
             step()
             O.engines = self.engines
-        if self.liquid is not None and self.liquid.error is not None:
+        if liquid is not None and liquid.error is not None:
             raise RuntimeError(f"the liquid-bridge engine failed at step {O.iter} "
-                               f"(t = {O.time:.4e} s): {self.liquid.error!r}") from self.liquid.error
+                               f"(t = {O.time:.4e} s): {liquid.error!r}") from liquid.error
         if self.sample is None:
             raise RuntimeError(f"the force sampler failed at step {O.iter}: see YADE's message above")
         self.check()
