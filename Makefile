@@ -42,7 +42,7 @@ bench: setup
 
 # One target a scene (make -j2 runs two side by side: measured to scale at efficiency 0.95),
 # re-run when the sweep's code changes; the summary and figures are redrawn after them.
-WP_SCENES := compression impact collapse
+WP_SCENES := compression impact collapse collapse_wet
 WP_DIR    := results/workprecision
 workprecision: $(patsubst %,$(WP_DIR)/wp_%.csv,$(WP_SCENES))
 	$(PY) -m wetlib.workprecision summary

@@ -24,7 +24,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # error on compression and impact within the chaotic floor and below 1 % on the peak stress,
 # for 2.9x less run time (make bench). The QUICK rows keep k = 1 (their committed results
 # were run so).
-# The collapse keeps k = 1: its wet rows are outside what the work-precision study covers.
+# The collapse's wet rows take k = 10 too: the work-precision case "collapse_wet" measured its
+# error at 200 grains, 0.01 N/m. A row's `max_bridge_every` caps k (the viscous rows: that
+# check was at eta = 1 mPa s, and at 1 Pa s the held lubrication force is unstable above k = 3).
 STUDIES = {
     "compression": ("compression", dict(n=1000, wall_speed=0.05, strain=0.3),
                     dict(n=100, wall_speed=0.1, strain=0.2),
@@ -32,7 +34,7 @@ STUDIES = {
     "impact": ("impact", dict(n=1000), dict(n=100),
                (dict(dt=8e-8, bridge_every=10), dict(dt=8e-8))),
     "collapse": ("column", dict(n=3000, width_y=5e-3), dict(n=200, duration=0.05),
-                 (dict(dt=1.5e-7), dict(dt=1.5e-7))),
+                 (dict(dt=1.5e-7, bridge_every=10), dict(dt=1.5e-7))),
 }
 LIQUID_KEYS = {"gamma_s", "eta"}
 
@@ -49,8 +51,13 @@ def read_rows(name, quick):
         for r in csv.DictReader(f):
             kw = dict(small if quick else full)
             liquid = {}
+            row_numerics = dict(numerics)
             for k, v in r.items():
                 if k in ("id", "backend_override") or v in ("", None):
+                    continue
+                if k == "max_bridge_every":
+                    if row_numerics.get("bridge_every", 1) > int(v):
+                        row_numerics["bridge_every"] = int(v)
                     continue
                 (liquid if k in LIQUID_KEYS else kw)[k] = float(v)
             if "duration_factor" in kw:        # a row's duration in sqrt(H0/g) wins over
@@ -58,7 +65,7 @@ def read_rows(name, quick):
             if "n" in kw:
                 kw["n"] = int(kw["n"])
             rows[r["id"]] = {"scene": scene, "scene_kwargs": kw, "liquid": liquid,
-                             "numerics": numerics, "backend": r.get("backend_override") or None}
+                             "numerics": row_numerics, "backend": r.get("backend_override") or None}
     return rows
 
 

@@ -48,6 +48,8 @@ class WPCase:
     duration_D_over_v: float = None   # impact: stop this many D/v after touchdown
     ref_factors: tuple = (1 / 2, 1, 2, 4)            # dt / dt0 swept on the reference
     yade_factors: tuple = (1 / 4, 1 / 2, 1, 2, 4)    # and on YADE (k = 1)
+    k_only: bool = False   # only YADE's k at dt0, against k = 1 at dt0 (no dt sweep)
+    twin_k: int = 1        # k of the chaos twins (and of the unperturbed run they depart from)
 
     @property
     def wet(self):
@@ -70,6 +72,13 @@ CASES = {
     "collapse": WPCase("column", dict(n=80, aspect=2.0, duration=0.04, output_dt=2.4e-5),
                        dict(gamma_s=0.0, eta=0.0), 1.5e-7, "E_cx_over_Ep0",
                        ("final_runout", "peak_E_cx_over_Ep0"), ref_factors=(1, 2, 4)),
+    # 200 grains, gamma_s = 0.01 N/m, a = 2, the first 0.12 s (onset, collapse, E_cx peak at
+    # ~80 ms): the study's wet collapse rows, for YADE's k only. dt is the dry case's (its
+    # largest accepted step, at the floor there); a k = 1 run costs ~8 min here, so the
+    # reference for k is k = 1 at dt0 and the twins run at the k the study uses
+    "collapse_wet": WPCase("column", dict(n=200, aspect=2.0, duration=0.12, output_dt=2.4e-5),
+                           dict(gamma_s=0.01), 1.5e-7, "E_cx_over_Ep0",
+                           ("final_runout", "peak_E_cx_over_Ep0"), k_only=True, twin_k=10),
 }
 # perturbed twins of the dt0 run that measure the chaotic floor: one grain each moved by
 # these fractions of its diameter, all far below anything a user controls (a packing's own
@@ -79,9 +88,18 @@ N_REPLICAS = len(TWIN_SHIFTS)
 DEPART = 0.01           # the deterministic window ends when that twin departs by 1 % of the curve's max
 
 
+def reference_method(case: WPCase):
+    """The run every error is taken against."""
+    return "k = 1 at dt0" if case.k_only else "converged"
+
+
 def methods(case: WPCase):
     """(label, backend, dt factor, k, perturbation index) in the order they run. The converged
     run is YADE's (cheaper than the reference on every scene here: same scheme, C++ contacts)."""
+    if case.k_only:
+        out = [(reference_method(case), "yade", 1, 1, 0)]
+        out += [("YADE dt0, k sweep", "yade", 1, k, 0) for k in (2, 5, 10, 20)]
+        return out + [("chaos floor", "yade", 1, case.twin_k, i) for i in range(1, N_REPLICAS + 1)]
     out = [("converged", "yade", 1 / 8, 1, 0)]
     out += [("reference, dt sweep", "reference", f, 1, 0) for f in case.ref_factors]
     out += [("YADE k = 1, dt sweep", "yade", f, 1, 0) for f in case.yade_factors]

@@ -12,7 +12,7 @@ import os
 import numpy as np
 
 from .plots import _save
-from .workprecision import CASES, DEPART, OUT, TWIN_SHIFTS, WPCase, make_spec
+from .workprecision import CASES, DEPART, OUT, TWIN_SHIFTS, WPCase, make_spec, reference_method
 
 
 def _rel_l2(y, ref, n):
@@ -28,9 +28,11 @@ def analyse(name, out=OUT):
     case = CASES[name]
     df = pd.read_csv(os.path.join(out, f"wp_{name}.csv"))
     curves = np.load(os.path.join(out, f"wp_{name}_curves.npz"))
-    conv = df[df.method == "converged"].iloc[0]
+    conv = df[df.method == reference_method(case)].iloc[0]
     ref = curves[conv.run][1]
-    twin = df[(df.method == "YADE k = 1, dt sweep") & (df.dt_over_dt0 == 1)].iloc[0]
+    # the unperturbed run the twins depart from: YADE at dt0 and the twins' k
+    twin = df[(df.backend == "yade") & (df.dt_over_dt0 == 1) & (df.k == case.twin_k)
+              & (df.perturbation == 0) & (df.method != reference_method(case))].iloc[0]
     y_twin = curves[twin.run][1]
     scale = np.nanmax(np.abs(y_twin))
     n_window = len(y_twin)
@@ -94,8 +96,8 @@ def observed_order(df, col="window_error"):
     return p, e_fine / (2 ** p - 1)
 
 
-def cheapest(df, err_col, tol):
-    ok = df[(df.status == "ok") & ~df.method.isin(["converged", "chaos floor"]) & df.dt_accepted
+def cheapest(df, err_col, tol, case):
+    ok = df[(df.status == "ok") & ~df.method.isin([reference_method(case), "chaos floor"]) & df.dt_accepted
             & (df[err_col] <= tol)]
     return None if ok.empty else ok.sort_values("wall_s").iloc[0]
 
@@ -118,17 +120,18 @@ def summary(out=OUT):
         p, e_conv = observed_order(df)
         p_scalar, _ = observed_order(df, f"{case.scalars[0]}_error")
         plot_scene(out, name, case, df, floors, p, t_win)
-        conv = df[df.method == "converged"].iloc[0]
+        conv = df[df.method == reference_method(case)].iloc[0]
         for col, fl in floors.items():
             err_col = f"{col}_error"
             for tol in (0.01, 0.05):
-                best = cheapest(df, err_col, max(tol, fl))
+                best = cheapest(df, err_col, max(tol, fl), case)
                 rows.append({"scene": name, "error_of": col, "tolerance": tol, "chaos_floor": fl,
                              "target": max(tol, fl),
                              "cheapest": "none" if best is None else _describe(best),
                              "its_error": None if best is None else best[err_col],
                              "converged_run": _describe(conv)})
-        own = (f"converged run's own error ~{e_conv:.1e}" if math.isfinite(e_conv)
+        own = ("errors against YADE with k = 1 at dt0 (no dt sweep)" if case.k_only
+               else f"converged run's own error ~{e_conv:.1e}" if math.isfinite(e_conv)
                else "no dt convergence visible above the floor")
         text.append(f"{name}: deterministic window 0 - {t_win * 1e3:.3g} ms of {t_end * 1e3:.3g} ms; "
                     f"observed order in dt over it {p:.2f} (of {case.scalars[0]}: {p_scalar:.2f}); "
@@ -182,9 +185,10 @@ def plot_scene(out, name, case, df, floors, p, t_win):
     blown = df[df.status != "ok"]
     extra = "" if blown.empty else "; unstable: " + ", ".join(
         f"{r.backend} {r.dt_over_dt0:g} dt0" for _, r in blown.iterrows())
-    fig.suptitle(f"work-precision, {name}: dt0 = {case.dt0:g} s, converged = YADE at dt0/8; "
-                 f"order in dt {p:.2f}{extra}\n(refused: above the dt check's limit, runs only "
-                 "with the override)", fontsize=9)
+    against = ("errors against YADE k = 1 at dt0; twins at k = "
+               f"{case.twin_k}" if case.k_only else f"converged = YADE at dt0/8; order in dt {p:.2f}")
+    fig.suptitle(f"work-precision, {name}: dt0 = {case.dt0:g} s, {against}{extra}\n"
+                 "(refused: above the dt check's limit, runs only with the override)", fontsize=9)
     axes[0].legend(fontsize=7)
     _save(fig, os.path.join(out, f"workprecision_{name}.png"))   # atomic, closes the figure
 
@@ -195,7 +199,7 @@ def plot_convergence(out):
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6.0, 4.4))
     for i, name in enumerate(CASES):
-        if not os.path.exists(os.path.join(out, f"wp_{name}.csv")):
+        if CASES[name].k_only or not os.path.exists(os.path.join(out, f"wp_{name}.csv")):
             continue
         df, floors, t_win, _ = analyse(name, out)
         g = dt_sequence(df)

@@ -1,0 +1,31 @@
+"""The study tables: every row's numerics pass the dt check before any packing is built.
+
+A study-size row refused only after its packing (minutes to build) would fail late; this
+checks each row at the smallest grains the scene can hold (the dt check's worst pair)."""
+import pytest
+
+from wetlib import packing, study
+from wetlib.params import Liquid, Material, Numerics
+from wetlib.timestep import check_timestep, critical_timesteps
+
+
+@pytest.mark.parametrize("quick", [False, True])
+@pytest.mark.parametrize("name", list(study.STUDIES))
+def test_every_study_row_passes_the_dt_check(name, quick):
+    r_min = 0.5 * packing.ColumnSpec().d_min       # every scene draws d from [0.8, 1.2] mm
+    for rid, row in study.read_rows(name, quick).items():
+        liquid = Liquid(**row["liquid"])
+        num = Numerics(**row["numerics"])
+        delta0 = liquid.delta0_rel * 2 * r_min
+        rep = critical_timesteps([r_min, r_min], Material(), liquid, num, delta0, True,
+                                 liquid_hold=num.bridge_every if liquid.gamma_s > 0 or liquid.eta > 0 else 1)
+        check_timestep(rep)     # raises UnsafeTimeStep, naming the row's limiting term
+
+
+def test_max_bridge_every_caps_k_at_study_size_only():
+    full, quick = study.read_rows("collapse", False), study.read_rows("collapse", True)
+    assert full["g010_a2"]["numerics"]["bridge_every"] == 10
+    # the viscous rows keep k = 1 (the k check was at eta = 1 mPa s; 1 Pa s is unstable at k = 10)
+    assert full["g010_a2_eta1"]["numerics"]["bridge_every"] == 1
+    # QUICK rows were run with k = 1 and keep exactly their numerics
+    assert all(r["numerics"] == {"dt": 1.5e-7} for r in quick.values())
