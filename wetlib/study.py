@@ -62,8 +62,9 @@ def read_rows(name, quick):
                 (liquid if k in LIQUID_KEYS else kw)[k] = float(v)
             if "duration_factor" in kw:        # a row's duration in sqrt(H0/g) wins over
                 kw.pop("duration", None)       # the size's default duration
-            if "n" in kw:
-                kw["n"] = int(kw["n"])
+            for key in ("n", "seed"):       # whole numbers (the table's cells read as floats)
+                if key in kw:
+                    kw[key] = int(kw[key])
             rows[r["id"]] = {"scene": scene, "scene_kwargs": kw, "liquid": liquid,
                              "numerics": row_numerics, "backend": r.get("backend_override") or None}
     return rows
