@@ -285,11 +285,21 @@ def _lube_plot(base, runs):
     fig, ax = plt.subplots(figsize=(5, 4))
     ax.plot(a, np.where(a < 1.8, 1.2 * a, 1.2 * 1.8 ** (1 / 3) * a ** (2 / 3)), "k--",
             label="Lube et al. 2005: 1.2 a (a < 1.8), ~a^(2/3) above")
-    ax.plot(*zip(*sorted(pts)), "o", label=f"this model, dry ({rest})")
+    # packings of other seeds at the same aimed aspect: their spread is the model's scatter
+    groups = {}
+    for r, pt in zip(sel, pts):
+        groups.setdefault(r["row"]["scene_kwargs"]["aspect"], []).append(pt)
+    for i, (_, g) in enumerate(sorted(groups.items())):
+        x, y = np.array(g).T
+        ax.plot(x, y, ".", color="C0", alpha=0.5,
+                label="one packing (seed)" if i == 0 else None)
+        ax.errorbar(x.mean(), y.mean(), yerr=[[y.mean() - y.min()], [y.max() - y.mean()]],
+                    fmt="o", color="C0", capsize=3,
+                    label="this model, dry: mean and range over seeds" if i == 0 else None)
     ax.set_xlabel("aspect ratio a = H0 / L0 (-)")
     ax.set_ylabel("runout (L - L0) / L0 (-)")
-    ax.set_title("dry column collapse against the planar scaling", fontsize=9)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(f"dry column collapse against the planar scaling\n(deposits {rest})", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
     _save(fig, os.path.join(base, "collapse_runout_scaling.png"))   # atomic: temporary name, then rename
 
 

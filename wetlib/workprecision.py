@@ -8,7 +8,7 @@ Each scene runs at a small size through the same row loop as the studies (runner
 wall ramp, measures, energy guard); the cost is the wall time of the stepping (one core). Both
 backends run one law (YADE's Coulomb variant), so that they differ in numerics only. Errors
 are taken against the finest run (YADE at dt0 / 8, k = 1), whose own error is estimated by
-Richardson from the dt sequence. Three errors per run:
+Richardson from the dt sequence (the wet collapse sweeps k only, against k = 1 at dt0). Three errors per run:
   * window: relative L2 difference of the plotted curve (sigma_zz(t) or E_cx(t)/E_p0, the
     running mean over 1/25 of the run, as in the study figures) over the deterministic window;
   * curve: the same over the whole run;
