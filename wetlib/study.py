@@ -144,13 +144,14 @@ def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time
             label=None, xfun=None):
     """One curve a row; norm(ts, run) divides the column, label(run) names the curve (default:
     the row's liquid), xfun(ts, run) gives the abscissa (default: time x xscale)."""
+    ids = [rid for rid in ids if rid in runs]
+    if not ids:          # none of its rows has run yet: no empty figure
+        return
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6, 4))
     for rid in ids:
-        if rid not in runs:
-            continue
         ts = runs[rid]["ts"]
         y = ts[col] / (norm(ts, runs[rid]) if norm else 1.0)
         lab = label(runs[rid]) if label else (
