@@ -17,8 +17,9 @@ def test_every_study_row_passes_the_dt_check(name, quick):
         liquid = Liquid(**row["liquid"])
         num = Numerics(**row["numerics"])
         delta0 = liquid.delta0_rel * 2 * r_min
+        # as the YADE backend calls it (the held-lubrication term exists only where eta > 0)
         rep = critical_timesteps([r_min, r_min], Material(), liquid, num, delta0, True,
-                                 liquid_hold=num.bridge_every if liquid.gamma_s > 0 or liquid.eta > 0 else 1)
+                                 liquid_hold=num.bridge_every)
         check_timestep(rep)     # raises UnsafeTimeStep, naming the row's limiting term
 
 

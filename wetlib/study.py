@@ -56,6 +56,7 @@ def read_rows(name, quick):
                 if k in ("id", "backend_override") or v in ("", None):
                     continue
                 if k == "max_bridge_every":
+                    # only lowers k: a row under the cap keeps its numerics (and row file) as is
                     if row_numerics.get("bridge_every", 1) > int(v):
                         row_numerics["bridge_every"] = int(v)
                     continue
