@@ -30,3 +30,11 @@ def test_max_bridge_every_caps_k_at_study_size_only():
     assert full["g010_a2_eta1"]["numerics"]["bridge_every"] == 1
     # QUICK rows were run with k = 1 and keep exactly their numerics
     assert all(r["numerics"] == {"dt": 1.5e-7} for r in quick.values())
+
+
+def test_study_duration_factor_sets_the_length_at_study_size_only():
+    full, quick = study.read_rows("collapse", False), study.read_rows("collapse", True)
+    # g010_a2 runs to arrest at QUICK size (8 sqrt(H0/g)) and to the wet rows' 4 at study size
+    assert quick["g010_a2"]["scene_kwargs"]["duration_factor"] == 8.0
+    assert full["g010_a2"]["scene_kwargs"]["duration_factor"] == 4.0
+    assert full["dry_a2"]["scene_kwargs"]["duration_factor"] == 8.0

@@ -55,6 +55,12 @@ def read_rows(name, quick):
             for k, v in r.items():
                 if k in ("id", "backend_override") or v in ("", None):
                     continue
+                if k == "study_duration_factor":
+                    # the run length at study size only (a wet row that QUICK runs to arrest
+                    # and study size, 15x the cost a step, to the wet rows' default length)
+                    if not quick:
+                        kw["duration_factor"] = float(v)
+                    continue
                 if k == "max_bridge_every":
                     # only lowers k: a row under the cap keeps its numerics (and row file) as is
                     if row_numerics.get("bridge_every", 1) > int(v):
