@@ -161,8 +161,7 @@ def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time
     for rid in ids:
         ts = runs[rid]["ts"]
         y = ts[col] / (norm(ts, runs[rid]) if norm else 1.0)
-        lab = label(runs[rid]) if label else (
-            ", ".join(f"{k} = {v:g}" for k, v in runs[rid]["row"]["liquid"].items()) or "default")
+        lab = label(runs[rid]) if label else _liquid_label(runs[rid]["row"]["liquid"])
         x = xfun(ts, runs[rid]) if xfun else ts["time"] * xscale
         ax.plot(x, _smooth(y), label=lab if label else f"{lab} ({runs[rid]['meta']['backend']})")
     ax.set_xlabel(xlabel)
@@ -170,6 +169,16 @@ def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7)
     _save(fig, os.path.join(base, fname))   # atomic: temporary name, then rename
+
+
+def _liquid_label(liquid):
+    """A row's liquid in words, with units (empty cells: the default liquid, water)."""
+    if liquid.get("gamma_s") == 0 and liquid.get("eta") == 0:
+        return "dry"
+    parts = [f"gamma_s = {liquid['gamma_s']:g} N/m"] if "gamma_s" in liquid else []
+    if "eta" in liquid:
+        parts.append(f"eta = {liquid['eta']:g} Pa s")
+    return ", ".join(parts) or "water (default liquid)"
 
 
 def _backend_pair(runs, twin, ref, col):
@@ -234,6 +243,7 @@ def figure(name, quick):
             extra["g072_v1_ref"] = {"rel_L2_vs_twin": diff}
         _table(base, name, runs, extra)
     elif name == "collapse":
+        from .params import Liquid
         ids = [r for r in ("dry_a2", "g010_a2", "g025_a2", "g050_a2", "g072_a2") if r in gam]
         ep0 = lambda ts, r: ts["E_p"].iloc[0]
         _curves(base, "fig6a_collapse_Ecx.png", runs, ids, "E_cx", "E_cx / E_p0 (-)",
@@ -243,7 +253,9 @@ def figure(name, quick):
         _curves(base, "collapse_viscosity_Ecx.png", runs,
                 [r for r in ("g010_a2", "g010_a2_eta01", "g010_a2_eta1") if r in gam], "E_cx",
                 "E_cx / E_p0 (-)", "collapse with gamma_s = 0.01 N/m: liquid viscosity",
-                xscale=1, xlabel="time (s)", norm=ep0)
+                xscale=1, xlabel="time (s)", norm=ep0,
+                label=lambda r: f"eta = {Liquid(**r['row']['liquid']).eta:g} Pa s "
+                                f"({r['meta']['backend']})")
         _lube_plot(base, runs)
         extra = {}
         diff = _backend_pair(runs, "dry_a2_yade", "dry_a2_ref", "E_cx")
