@@ -257,6 +257,7 @@ def figure(name, quick):
                 label=lambda r: f"eta = {Liquid(**r['row']['liquid']).eta:g} Pa s "
                                 f"({r['meta']['backend']})")
         _lube_plot(base, runs)
+        _cohesion_plot(base, {quick: runs, not quick: _load(name, not quick)[1]})
         extra = {}
         diff = _backend_pair(runs, "dry_a2_yade", "dry_a2_ref", "E_cx")
         if diff is not None:
@@ -321,6 +322,58 @@ def _lube_plot(base, runs):
     ax.set_title(f"dry column collapse against the planar scaling\n(deposits {rest})", fontsize=9)
     ax.legend(fontsize=7, loc="upper left")
     _save(fig, os.path.join(base, "collapse_runout_scaling.png"))   # atomic: temporary name, then rename
+
+
+def _cohesion_plot(base, runs_by_quick):
+    """Wet runout over the dry runout of the same column against H0 / l, both sizes.
+
+    l = gamma_s cos(theta) / (rho g d): Rumpf's cohesion phi Z xi / (2 pi d) over the weight
+    per unit height rho phi g is the cohesive length Z l (Z the wet coordination, 5-6), so
+    H0 / l is the column's height over its cohesive length up to Z. A column with small
+    H0 / l stands, one with large H0 / l collapses as if dry. Both sizes on one plot: if
+    H0 / l orders them, the size dependence is this one number."""
+    import math
+    import numpy as np
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    drawn = False
+    for quick, runs in sorted(runs_by_quick.items()):
+        dry = runs.get("dry_a2")
+        wet = [r for rid, r in runs.items() if rid in ("g010_a2", "g025_a2", "g050_a2", "g072_a2")]
+        if dry is None or not wet:
+            continue
+        x, y, moving = [], [], []
+        for r in wet:
+            p = r["meta"]["params"]
+            liq, rho = p["liquid"], p["material"]["rho"]
+            ell = liq["gamma_s"] * math.cos(liq["theta"]) / (rho * 9.81 * r["meta"]["derived"]["d_mean"])
+            x.append(r["meta"]["derived"]["scene"]["H0"] / ell)
+            y.append(r["summary"]["final_runout"] / dry["summary"]["final_runout"])
+            # still moving at the end: the runout is a lower bound
+            moving.append(r["ts"]["E_k"].iloc[-1] / r["ts"]["E_p"].iloc[0] > 1e-4)
+        x, y, moving = map(np.array, (x, y, moving))
+        n = r["meta"]["derived"]["n_particles"]        # mobile grains (the bed is fixed)
+        c, lab = ("C1", "QUICK") if quick else ("C0", "study size")
+        ax.plot(x[~moving], y[~moving], "o", color=c, label=f"{lab}: {n} grains, at rest")
+        if moving.any():
+            ax.plot(x[moving], y[moving], "o", mfc="none", color=c,
+                    label=f"{lab}: still moving at the end (lower bound)")
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return
+    ax.set_xscale("log")
+    from matplotlib.ticker import LogLocator, ScalarFormatter
+    ax.xaxis.set_major_locator(LogLocator(subs=(1, 2, 5)))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.axhline(1.0, color="k", ls=":", lw=0.8, label="dry runout")
+    ax.set_xlabel("H0 / l, l = gamma_s cos(theta) / (rho g d) (-)")
+    ax.set_ylabel("runout / dry runout of the same column (-)")
+    ax.set_title("wet column, a = 2: collapse or stand, both sizes", fontsize=9)
+    ax.legend(fontsize=7)
+    _save(fig, os.path.join(base, "collapse_cohesion.png"))   # atomic: temporary name, then rename
 
 
 def main(argv=None):
