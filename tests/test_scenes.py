@@ -221,3 +221,25 @@ def test_yade_liquid_engine_failure_stops_the_run():
     with pytest.raises(RuntimeError, match="liquid-bridge engine failed at step .*injected failure"):
         be.advance(5)
     be.close()
+
+
+def test_off_bed_count_separates_grains_on_the_bed_from_fallen_ones():
+    """n_off_bed: a grain resting on the rough bed has its centre above z = 0, one that
+    rolled off the bed's end falls below it (the geometry of packing.rough_bed)."""
+    from wetlib.measures import column_shape
+    spec = packing.ColumnSpec()
+    d_bed = 0.5 * (spec.d_min + spec.d_max)             # the bed takes the grains' mean d
+    bed, bed_r = packing.rough_bed(5 * d_bed, 2 * d_bed, d_bed)
+    # the smallest grain sits lowest: in a square hollow, touching its four bed spheres
+    R = 0.5 * spec.d_min
+    z_rest = -0.5 * d_bed + math.sqrt((R + 0.5 * d_bed) ** 2 - 2 * (0.5 * d_bed) ** 2)
+    hollow = bed[0] + [0.5 * d_bed, 0.5 * d_bed, 0.0]
+    # the contact distance to every bed sphere is at least R + R_bed (no overlap): a true rest
+    on_bed = np.array([hollow[0], hollow[1], z_rest])
+    assert np.min(np.linalg.norm(bed - on_bed, axis=1) - bed_r) >= R * (1 - 1e-12)
+    fallen = np.array([10 * d_bed, hollow[1], -2 * R])
+    pos = np.vstack([on_bed, fallen, bed])
+    radii = np.concatenate([[R, R], bed_r])
+    fixed = np.concatenate([[False, False], np.ones(len(bed_r), bool)])
+    assert z_rest > 0
+    assert column_shape(pos, radii, fixed, L0=d_bed)["n_off_bed"] == 1

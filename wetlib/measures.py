@@ -84,9 +84,12 @@ def column_shape(pos, radii, fixed, L0):
     """Runout (front position minus L0, over L0) and final height, from the mobile grains.
 
     The front is the 99th percentile of x + R, so that one grain bouncing ahead
-    does not set the runout.
+    does not set the runout. n_off_bed counts the grains whose centre is below the bed's
+    top (z = 0; a grain resting on the bed has its centre above it): they rolled off the
+    bed's end and fall freely, and their kinetic energy is not the deposit's.
     """
     mob = ~fixed
     x = pos[mob, 0] + radii[mob]
     front = float(np.percentile(x, 99))
-    return {"front": front, "runout": (front - L0) / L0, "height": float(np.max(pos[mob, 2] + radii[mob]))}
+    return {"front": front, "runout": (front - L0) / L0, "height": float(np.max(pos[mob, 2] + radii[mob])),
+            "n_off_bed": int(np.count_nonzero(pos[mob, 2] < 0.0))}

@@ -133,6 +133,8 @@ def _table(base, name, runs, extra=None):
         rec = {"id": rid, "backend": r["meta"]["backend"], **r["row"]["liquid"],
                **r["row"]["scene_kwargs"]}
         rec.update({k: r["summary"].get(k) for k in keys if k in r["summary"]})
+        if r["row"]["scene"] == "column":
+            rec["final_n_off_bed"] = _final_n_off_bed(base, rid, r)
         rec.update((extra or {}).get(rid, {}))
         rows.append(rec)
     import pandas as pd
@@ -140,6 +142,17 @@ def _table(base, name, runs, extra=None):
     df.to_csv(os.path.join(base, f"{name}_summary.csv.tmp"), index=False)
     os.replace(os.path.join(base, f"{name}_summary.csv.tmp"), os.path.join(base, f"{name}_summary.csv"))
     return df
+
+
+def _final_n_off_bed(base, rid, run):
+    """Grains fallen off the bed's end, from the run's last snapshot (rows run before the
+    timeseries had this column have it there too)."""
+    import numpy as np
+    from .measures import column_shape
+    snaps = np.load(os.path.join(base, rid, "snapshots.npz"))
+    last = max(k for k in snaps.files if k.startswith("pos_"))
+    L0 = run["meta"]["derived"]["scene"]["L0"]
+    return column_shape(snaps[last], snaps["radii"], snaps["fixed"], L0)["n_off_bed"]
 
 
 def _save(fig, path):
