@@ -56,8 +56,8 @@ def read_rows(name, quick):
                 if k in ("id", "backend_override") or v in ("", None):
                     continue
                 if k == "study_duration_factor":
-                    # the run length at study size only (a wet row that QUICK runs to arrest
-                    # and study size, 15x the cost a step, to the wet rows' default length)
+                    # the run length at study size only: a wet row runs to arrest at QUICK
+                    # size, and at study size (15x the grains) to the wet rows' default length
                     if not quick:
                         kw["duration_factor"] = float(v)
                     continue
