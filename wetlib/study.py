@@ -359,15 +359,15 @@ def _cohesion_plot(base, runs_by_quick):
             continue
         x, y, moving = [], [], []
         for r in wet:
-            p = r["meta"]["params"]
-            liq, rho = p["liquid"], p["material"]["rho"]
-            ell = liq["gamma_s"] * math.cos(liq["theta"]) / (rho * 9.81 * r["meta"]["derived"]["d_mean"])
-            x.append(r["meta"]["derived"]["scene"]["H0"] / ell)
+            der, rho = r["meta"]["derived"], r["meta"]["params"]["material"]["rho"]
+            # xi = 2 pi gamma_s cos(theta); the column scene's g is 9.81 m/s^2
+            ell = der["xi"] / (2 * math.pi * rho * 9.81 * der["d_mean"])
+            x.append(der["scene"]["H0"] / ell)
             y.append(r["summary"]["final_runout"] / dry["summary"]["final_runout"])
             # still moving at the end: the runout is a lower bound
             moving.append(r["ts"]["E_k"].iloc[-1] / r["ts"]["E_p"].iloc[0] > 1e-4)
         x, y, moving = map(np.array, (x, y, moving))
-        n = r["meta"]["derived"]["n_particles"]        # mobile grains (the bed is fixed)
+        n = dry["meta"]["derived"]["n_particles"]      # mobile grains (the bed is fixed)
         c, lab = ("C1", "QUICK") if quick else ("C0", "study size")
         ax.plot(x[~moving], y[~moving], "o", color=c, label=f"{lab}: {n} grains, at rest")
         if moving.any():
