@@ -1,6 +1,6 @@
 # wetdem: wet granular DEM study package. Every target runs /usr/bin/python3 (YADE's interpreter).
 PY      := /usr/bin/python3
-DEBS    := yade python3-numpy python3-scipy python3-matplotlib python3-pandas python3-pytest
+DEBS    := yade python3-numpy python3-scipy python3-matplotlib python3-pandas python3-pytest python3-pytest-xdist python3-numba
 STAMP   := .setup.stamp
 SUDO    := $(shell [ "$$(id -u)" = 0 ] && echo "" || (command -v sudo >/dev/null && echo sudo || echo NOSUDO))
 BACKEND ?= yade

@@ -1,96 +1,152 @@
-"""Backends: one interface, two engines (the NumPy reference and YADE).
+"""The backend contract, the registry of engines, and what each engine can do.
 
-A backend runs a SceneSpec. Between `advance` calls it exposes what the
-measures need: the pair forces of the last step (contact, capillary and
-viscous parts, each the force on j, with the branch vector), wall forces,
-positions and velocities, and counts.
+Every engine implements `Backend`: it is built from a SceneSpec, `advance(n)` steps it, and
+`frame()` returns one `Frame` per output row (state, pair forces split into their parts, wall
+forces, bridges, energy budget). The runner, the studies, the bench and the tests learn the
+engines from `REGISTRY`, never from a list of names of their own.
+
+An engine refuses, before anything is built, a setting it would record but not apply
+(`check_supported`): a run's params.json never claims a rule the engine did not use.
 """
 from __future__ import annotations
 
+import importlib
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Protocol
+
 import numpy as np
 
+from .errors import Unsupported
 from .neighbours import Walls
-from .reference import ReferenceEngine
 from .scenes import SceneSpec
+
+
+@dataclass
+class Frame:
+    """What the measures need at one output row (force convention: the force on j).
+
+    pairs: dict of arrays i, j, branch (i -> j, or to the contact point for a wall),
+    f_contact, contact (bool), and for a wet scene f_capillary, f_viscous, bridge (bool).
+    Each row of `pairs` is one force carrier: a contact, a bridge, or both at once.
+    """
+    time: float
+    step: int
+    pos: np.ndarray
+    vel: np.ndarray
+    radii: np.ndarray
+    fixed: np.ndarray
+    pairs: Optional[dict]
+    wall_forces: np.ndarray
+    n_bridges: int
+    bridge_pairs: Optional[tuple]
+    energy_budget: Optional[dict] = None
+    bridges_formed: int = 0
+    bridges_ruptured: int = 0
+
+
+class Backend(Protocol):
+    name: str
+    dt_report: object          # timestep.TimeStepReport
+    delta0: float
+    V_b0: Optional[float]
+
+    def advance(self, n_steps: int) -> None: ...
+    def frame(self) -> Frame: ...
+    def set_wall_speed_factor(self, f: float) -> None: ...
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class EngineInfo:
+    """One engine: where it lives, what it applies, whether it can run here."""
+    name: str
+    module: str
+    cls: str
+    coulomb: tuple                 # Coulomb rules it applies; the first is its native rule
+    clip_normal: tuple             # clip settings it applies
+    multirate: bool                # applies numerics.bridge_every > 1
+    energy_budget: bool            # closes the energy budget per row
+    available: Callable[[], bool] = field(default=lambda: True)
+    description: str = ""
+
+    def load(self):
+        return getattr(importlib.import_module(self.module, __package__), self.cls)
+
+
+def _yade_available():
+    from .yade_env import yade_available
+    return yade_available()
+
+
+REGISTRY = {
+    "reference": EngineInfo("reference", ".reference_backend", "ReferenceBackend",
+                            coulomb=("trial", "elastic"), clip_normal=(True, False),
+                            multirate=False, energy_budget=True,
+                            description="NumPy reference DEM (the readable yardstick)"),
+    "yade": EngineInfo("yade", ".yade_backend", "YadeBackend", coulomb=("elastic",),
+                       clip_normal=(True,), multirate=True, energy_budget=False,
+                       available=_yade_available,
+                       description="YADE's C++ contact law, our liquid engine in Python"),
+}
+
+
+def names():
+    return list(REGISTRY)
+
+
+def available():
+    """The engines that can run on this machine (the tests parametrise over these)."""
+    return [n for n, e in REGISTRY.items() if e.available()]
+
+
+def info(name) -> EngineInfo:
+    if name not in REGISTRY:
+        raise Unsupported(f"backend = {name!r}: allowed values are {', '.join(map(repr, REGISTRY))}")
+    return REGISTRY[name]
+
+
+def resolve_numerics(params, name):
+    """Fill the engine-chosen defaults (coulomb None -> the engine's native rule), in place."""
+    num = params.numerics
+    if num.coulomb is None:
+        num.coulomb = info(name).coulomb[0]
+    return params
+
+
+def check_supported(params, name, wet: bool):
+    """Refuse (Unsupported, one line) a setting the engine would record but not apply."""
+    e = info(name)
+    num = params.numerics
+
+    def others(pred):
+        return ", ".join(n for n, x in REGISTRY.items() if pred(x)) or "none"
+    if num.coulomb is not None and num.coulomb not in e.coulomb:
+        raise Unsupported(f"coulomb = {num.coulomb!r} is not applied by the {name} engine "
+                          f"(it applies {', '.join(e.coulomb)}); engines with it: "
+                          f"{others(lambda x: num.coulomb in x.coulomb)}")
+    if num.clip_normal not in e.clip_normal:
+        raise Unsupported(f"clip_normal = {num.clip_normal} (--no-clip-normal) is not applied by the "
+                          f"{name} engine; engines with it: "
+                          f"{others(lambda x: num.clip_normal in x.clip_normal)}")
+    if num.bridge_every != 1:
+        if not e.multirate:
+            raise Unsupported(f"bridge_every = {num.bridge_every} is not applied by the {name} engine "
+                              f"(it computes every force every step); engines with it: "
+                              f"{others(lambda x: x.multirate)}")
+        if not wet:
+            raise Unsupported(f"bridge_every = {num.bridge_every}: a dry scene has no liquid forces "
+                              "to compute every k steps (use 1)")
+
+
+def make_backend(spec: SceneSpec, name: str) -> Backend:
+    """Build engine `name` for the scene, after refusing what it does not apply."""
+    e = info(name)
+    check_supported(spec.params, name, spec.wet)
+    if not e.available():
+        raise Unsupported(f"backend = {name!r} is not installed here (run `make setup`)")
+    resolve_numerics(spec.params, name)
+    return e.load()(spec)
 
 
 def walls_of(spec: SceneSpec) -> Walls:
     return Walls.from_list([(w.point, w.normal, w.velocity) for w in spec.walls])
-
-
-class ReferenceBackend:
-    name = "reference"
-
-    def __init__(self, spec: SceneSpec):
-        self.spec = spec
-        self.engine = ReferenceEngine(spec.pos, spec.radii, spec.params, walls=walls_of(spec),
-                                      fixed=spec.fixed, gravity=spec.gravity,
-                                      period_y=spec.period_y, vel=spec.vel, z_ref=spec.z_ref)
-        self.dt_report = self.engine.dt_report
-        self.base_wall_velocities = self.engine.walls.velocities.copy()
-        self.delta0 = self.engine.delta0
-        if spec.wet:
-            self.engine.wet()
-        self.engine.energies()       # fixes the budget's initial total
-
-    # --- running
-    @property
-    def time(self):
-        return self.engine.time
-
-    @property
-    def step_count(self):
-        return self.engine.step_count
-
-    def advance(self, n_steps):
-        self.engine.run(n_steps)
-
-    # --- state and measures
-    def state(self):
-        e = self.engine
-        return e.pos, e.vel, e.radii, e.fixed
-
-    @property
-    def V_b0(self):
-        return None if self.engine.bridges is None else self.engine.bridges.V_b0
-
-    def interactions(self):
-        """Pair forces of the last step: dict of arrays (force on j, branch i -> j)."""
-        last = self.engine.last
-        if last is None:
-            return None
-        g = last["g"]
-        f_contact = last["fn"][:, None] * g.n
-        f_contact[last["c"]] += last["ft"]
-        contact = np.zeros(len(g.i), dtype=bool)
-        contact[last["c"]] = True
-        out = {"i": g.i, "j": g.j, "branch": g.branch, "f_contact": f_contact, "contact": contact}
-        if last["fc"] is not None:
-            out["f_capillary"] = last["fc"][:, None] * g.n
-            out["f_viscous"] = last["fv"][:, None] * g.n
-            out["bridge"] = self.engine.bridges.table["alive"].copy()
-        return out
-
-    def wall_forces(self):
-        return self.engine.wall_force
-
-    def set_wall_speed_factor(self, f):
-        """Moving walls at f x their nominal velocity (the compression plate's ramp)."""
-        self.engine.walls.velocities = f * self.base_wall_velocities
-
-    def n_bridges(self):
-        b = self.engine.bridges
-        return 0 if b is None else b.n_alive
-
-    def bridge_pairs(self):
-        b = self.engine.bridges
-        return None if b is None else b.pairs(self.engine.n + len(self.engine.walls))
-
-    def energy_budget(self):
-        return self.engine.energies()
-
-    def check(self):
-        self.engine.check_finite()
-
-    def close(self):
-        pass

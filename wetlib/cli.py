@@ -9,9 +9,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .params import Liquid, Material, Numerics, ParameterError, Params
-from .reference import BlowUp
-from .timestep import UnsafeTimeStep
+from . import backends
+from .errors import BlowUp, ParameterError
+from .params import Liquid, Material, Numerics, Params
 
 # (flag, dataclass, field, type, unit, help)
 PARAM_FLAGS = [
@@ -31,7 +31,8 @@ PARAM_FLAGS = [
     ("--dt", Numerics, "dt", float, "s", "time step"),
     ("--dt-safety", Numerics, "dt_safety", float, "-", "refuse dt above this x critical dt"),
     ("--bridge-every", Numerics, "bridge_every", int, "steps", "YADE: liquid forces every k steps"),
-    ("--coulomb", Numerics, "coulomb", str, "-", "Coulomb cap on 'trial' (SPEC) or 'elastic' (YADE) force"),
+    ("--coulomb", Numerics, "coulomb", str, "-", "Coulomb cap on the 'trial' (SPEC; reference) or "
+     "'elastic' (YADE's law; every engine) force; default: the engine's own"),
     ("--skin-rel", Numerics, "skin_rel", float, "-", "Verlet skin / mean diameter"),
 ]
 
@@ -89,7 +90,7 @@ def build_parser():
     rsub = run.add_subparsers(dest="scene", required=True)
     for scene, flags in SCENE_FLAGS.items():
         sp = rsub.add_parser(scene, help=f"{scene} scene")
-        sp.add_argument("--backend", choices=["reference", "yade"], default="reference",
+        sp.add_argument("--backend", choices=backends.names(), default="reference",
                         help="engine (default reference)")
         sp.add_argument("--out", required=True, help="run directory (written atomically)")
         sp.add_argument("--n", type=int, default=DEFAULT_N[scene],
@@ -106,7 +107,7 @@ def build_parser():
         add_param_flags(sp)
     demo = sub.add_parser("demo", help="one small run of each scene, with pictures")
     demo.add_argument("--out", default="results/demo")
-    demo.add_argument("--backend", choices=["reference", "yade"], default="reference")
+    demo.add_argument("--backend", choices=backends.names(), default="reference")
     plot = sub.add_parser("plot", help="draw the figures of a run directory")
     plot.add_argument("run_dir")
     bench = sub.add_parser("bench", help="throughput of both backends, side by side")
@@ -123,13 +124,16 @@ def scene_from_args(args):
     kw = {name: getattr(args, f"s_{name}") for _, name, *_ in SCENE_FLAGS[args.scene]}
     if args.output_dt is not None:
         kw["output_dt"] = args.output_dt
-    if args.n is None or args.n < 2:
-        raise ParameterError(f"n = {args.n!r} is outside the allowed range [2, inf)")
     return scenes.SCENES[args.scene](params, n=args.n, seed=args.seed, **kw)
 
 
 def cmd_run(args):
+    from . import rundir
     from .runner import run_scene
+    # everything that needs no packing is checked before one is built (minutes at study size)
+    rundir.check_out_dir(args.out)
+    backends.check_supported(params_from_args(args), args.backend,
+                             wet=not params_from_args(args).liquid.is_dry)
     spec = scene_from_args(args)
     summary = run_scene(spec, args.backend, args.out, progress=not args.quiet)
     if not args.no_plot:
@@ -141,7 +145,9 @@ def cmd_run(args):
 
 
 def main(argv=None):
+    from .rundir import Terminated, terminate_cleanly
     args = build_parser().parse_args(argv)
+    terminate_cleanly()          # SIGTERM unwinds like Ctrl-C: temporary run folders are removed
     try:
         if args.cmd == "run":
             return cmd_run(args)
@@ -150,17 +156,27 @@ def main(argv=None):
             return demo(args.out, args.backend)
         if args.cmd == "plot":
             from .plots import plot_run
+            from .rundir import is_run_dir
+            if not is_run_dir(args.run_dir):
+                raise ParameterError(f"run_dir = {args.run_dir!r} is not a run directory "
+                                     "(no params.json of a wetlib run there)")
             plot_run(args.run_dir)
             return 0
         if args.cmd == "bench":
             from .bench import bench
             return bench(args.out, n=args.n, steps=args.steps, repeats=args.repeats)
-    except (ParameterError, UnsafeTimeStep) as exc:
+    except ParameterError as exc:          # includes UnsafeTimeStep and Unsupported
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except BlowUp as exc:
         print(f"error: simulation diverged: {exc}", file=sys.stderr)
         return 3
+    except KeyboardInterrupt:
+        print("interrupted: nothing was written (an earlier result is kept)", file=sys.stderr)
+        return 130
+    except Terminated:
+        print("terminated: nothing was written (an earlier result is kept)", file=sys.stderr)
+        return 143
     return 1
 
 

@@ -5,7 +5,16 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .packing import hull_volume
+from scipy.spatial import ConvexHull
+
+def hull_volume(pos, radii, n_dirs=26):
+    """Volume of the convex hull of the spheres (each sampled by 26 surface points)."""
+    dirs = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
+                     if (a, b, c) != (0, 0, 0)], dtype=float)
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    pts = (pos[:, None, :] + radii[:, None, None] * dirs[None]).reshape(-1, 3)
+    return ConvexHull(pts).volume
+
 
 PARTS = ("contact", "capillary", "viscous")
 

@@ -18,8 +18,8 @@ import os
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
+from .measures import hull_volume
 from .neighbours import Walls
 from .params import Liquid, Material, Numerics, ParameterError, Params
 from .reference import ReferenceEngine
@@ -46,15 +46,6 @@ def loose_cloud(radii, inside, lo, hi, rng, phi=0.2):
     if len(pts) < len(radii):
         raise RuntimeError("loose cloud: region too small for the grains")
     return pts[np.argsort(score, kind="stable")[:len(radii)]]
-
-
-def hull_volume(pos, radii, n_dirs=26):
-    """Volume of the convex hull of the spheres (each sampled by 26 surface points)."""
-    dirs = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
-                     if (a, b, c) != (0, 0, 0)], dtype=float)
-    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
-    pts = (pos[:, None, :] + radii[:, None, None] * dirs[None]).reshape(-1, 3)
-    return ConvexHull(pts).volume
 
 
 def solid_volume(radii):

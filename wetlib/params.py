@@ -12,8 +12,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Optional
 
 
-class ParameterError(ValueError):
-    """A parameter is outside its allowed range (raised before any simulation)."""
+from .errors import ParameterError  # noqa: F401 - re-exported
 
 
 def _check(name: str, value, low=None, high=None, low_open=False, high_open=False,
@@ -96,10 +95,14 @@ class Liquid(_Validated):
     wet_walls: bool = False    # walls form bridges too
 
     def validate(self):
-        _check("gamma_s", self.gamma_s, 0, None)
+        # 10 N/m: above any liquid (water 0.072, mercury 0.49, molten metals up to ~2 N/m)
+        _check("gamma_s", self.gamma_s, 0, 10)
         _check("theta", self.theta, 0, math.pi / 2, high_open=True)
-        _check("eta", self.eta, 0, None)
+        _check("eta", self.eta, 0, 1e4)
         _check("w", self.w, 0, 1)
+        if 0 < self.w < 1e-6:
+            raise ParameterError(f"w = {self.w!r} is outside the allowed range: 0 or [1e-06, 1] "
+                                 "(below 1e-6 a bridge holds a few molecules' worth of liquid)")
         _check("V_b", self.V_b, 0, None, low_open=True, allow_none=True)
         _check("delta0_rel", self.delta0_rel, 0, None, low_open=True)
         _check("lambda_c", self.lambda_c, 0, None, low_open=True)
@@ -124,7 +127,9 @@ class Numerics(_Validated):
     dt_safety: float = 0.5      # refuse dt > dt_safety * critical dt
     allow_unsafe_dt: bool = False   # expert override, for the stability study
     clip_normal: bool = True    # YADE's clip f_n >= 0 (the dashpot never pulls)
-    coulomb: str = "trial"      # "trial": cap |kt u + gt v| (SPEC); "elastic": cap the spring only (YADE)
+    # "trial": cap |kt u + gt v| (SPEC); "elastic": cap the spring only (YADE's C++ law).
+    # None: the engine's native rule (reference: trial, YADE: elastic), recorded as applied
+    coulomb: Optional[str] = None
     skin_rel: float = 0.1       # Verlet skin / d_mean
     bridge_every: int = 1       # YADE multi-rate: liquid forces recomputed every k steps
     blowup_factor: float = 1e3  # stop if kinetic energy exceeds this x its bound
@@ -137,7 +142,7 @@ class Numerics(_Validated):
         if int(self.bridge_every) != self.bridge_every:
             raise ParameterError(f"bridge_every = {self.bridge_every!r}: a whole number >= 1 is required")
         _check("blowup_factor", self.blowup_factor, 1, None, low_open=True)
-        if self.coulomb not in ("trial", "elastic"):
+        if self.coulomb not in (None, "trial", "elastic"):
             raise ParameterError(f"coulomb = {self.coulomb!r}: allowed values are 'trial', 'elastic'")
 
 

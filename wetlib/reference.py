@@ -20,8 +20,7 @@ from .params import Params
 from .timestep import check_timestep, critical_timesteps, sphere_mass
 
 
-class BlowUp(RuntimeError):
-    """The integration diverged (NaN or runaway energy)."""
+from .errors import BlowUp  # noqa: F401 - re-exported
 
 
 class ReferenceEngine:
@@ -232,9 +231,7 @@ class ReferenceEngine:
         """Stop with a clear error when the state is no longer finite."""
         if not (np.isfinite(self.pos).all() and np.isfinite(self.vel).all()):
             rep = self.dt_report
-            raise BlowUp(f"non-finite state at step {self.step_count} (t = {self.time:.4e} s): "
-                         f"dt = {self.dt:.3e} s is {self.dt / rep.critical:.2f} x the critical step "
-                         f"of the '{rep.limiting}' term ({rep.critical:.3e} s); reduce dt")
+            raise BlowUp(f"non-finite state at step {self.step_count} (t = {self.time:.4e} s): {rep.diagnosis()}")
 
     def run(self, n_steps, every=None, callback=None):
         for _ in range(int(n_steps)):

@@ -21,7 +21,9 @@ import numpy as np
 
 from . import __version__, measures
 from .forces import bridge_radius, decay_length, rupture_distance
+from .errors import BlowUp
 from .scenes import SceneSpec
+from . import rundir
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -49,13 +51,8 @@ def versions(backend_name):
 
 
 def make_backend(spec: SceneSpec, backend: str):
-    if backend == "reference":
-        from .backends import ReferenceBackend
-        return ReferenceBackend(spec)
-    if backend == "yade":
-        from .yade_backend import YadeBackend
-        return YadeBackend(spec)
-    raise ValueError(f"backend = {backend!r}: allowed values are 'reference', 'yade'")
+    from .backends import make_backend as make
+    return make(spec, backend)
 
 
 def derived_quantities(spec: SceneSpec, be):
@@ -74,19 +71,7 @@ def derived_quantities(spec: SceneSpec, be):
     return out
 
 
-def write_json(path, data):
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2, sort_keys=True, default=_jsonable)
-    os.replace(tmp, path)
-
-
-def _jsonable(x):
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(type(x))
+from .rundir import write_json  # noqa: E402,F401 - re-exported (bench, studies)
 
 
 class Progress:
@@ -108,9 +93,14 @@ class Progress:
 
 
 def row_measures(spec: SceneSpec, be, volume_fixed=None):
-    pos, vel, radii, fixed = be.state()
-    inter = be.interactions()
-    row = {"time": be.time, "step": be.step_count}
+    """One output row from the backend's current frame."""
+    return frame_measures(spec, be.frame(), volume_fixed)
+
+
+def frame_measures(spec: SceneSpec, fr, volume_fixed=None):
+    """One output row from one frame (the scene adds its own measures)."""
+    pos, vel, radii, fixed, inter = fr.pos, fr.vel, fr.radii, fr.fixed, fr.pairs
+    row = {"time": fr.time, "step": fr.step}
     if spec.stress_volume == "hull":
         V = volume_fixed or measures.aggregate_volume(pos, radii, fixed)
         row["volume"] = V
@@ -119,33 +109,53 @@ def row_measures(spec: SceneSpec, be, volume_fixed=None):
             for part in ("total",) + measures.PARTS:
                 row["sigma_zz" if part == "total" else f"sigma_zz_{part}"] = st[part][2, 2]
             row["sigma_mean"] = float(np.trace(st["total"]) / 3.0)
-    wf = be.wall_forces()
+    wf = fr.wall_forces
     for w, ws in enumerate(spec.walls):
         row[f"F_{ws.name}_z"] = float(wf[w][2]) if len(wf) else 0.0
         row[f"F_{ws.name}_x"] = float(wf[w][0]) if len(wf) else 0.0
-    row.update(measures.counts(inter, len(pos), be.n_bridges()))
+    row.update(measures.counts(inter, len(pos), fr.n_bridges))
+    row["bridges_formed"], row["bridges_ruptured"] = fr.bridges_formed, fr.bridges_ruptured
     g_norm = float(np.linalg.norm(spec.gravity))
     row.update(measures.kinetic_potential(pos, vel, radii, fixed, spec.params.material.rho,
                                           g_norm, spec.z_ref))
-    budget = be.energy_budget()
-    if budget is not None:
-        row["energy_budget_error"] = budget["budget_error"]
-    if spec.name == "column":
-        row.update(measures.column_shape(pos, radii, fixed, spec.info["L0"]))
-    if spec.name == "impact":
-        row.update(measures.fragments(be.bridge_pairs(), len(pos), fixed))
+    if fr.energy_budget is not None:
+        row["energy_budget_error"] = fr.energy_budget["budget_error"]
+    for measure in spec.row_measures:
+        row.update(measure(spec, fr))
     return row
 
 
 class EnergyGuard:
-    """Stop a run whose kinetic energy outgrows every source of it by blowup_factor.
+    """Stop a run whose kinetic energy outgrows the energy put into it by blowup_factor.
 
-    Sources: the initial kinetic energy, the potential energy released so far, the work
-    the moving walls can have done (|F . v| dt summed over rows) and the capillary energy
-    stored in the initial bridges (xi R_max d_rupt each, an upper bound on their pull).
-    A stable run stays far below; an unstable one grows exponentially past it within a
-    few rows.
+    Energy put in: the initial kinetic energy, the potential energy released so far, the
+    capillary energy of every bridge formed (xi R_max (d_rupt + R_max) each, an upper bound
+    on its pull), and the work of the moving walls. That work is bounded two ways, and the
+    larger is used: a free grain hit by a wall at speed V leaves at 2V at most (0.5 M (2V)^2
+    for all mobile mass M), and a jammed packing takes at most the largest wall power
+    seen so far times the time elapsed. Output rows sample the wall force only at their
+    end, so a wall that bounces grains between rows is seen by the first bound, one that
+    squeezes them by the second. A stable run stays far below; an unstable one grows
+    exponentially past it within a few rows.
     """
+
+    @staticmethod
+    def _check_overlap(row, fr):
+        """A centre inside another body (overlap beyond the smaller radius): the simulation has
+        broken down, whatever the energies say (a grain is passing through a plate)."""
+        p = fr.pairs
+        if p is None or "delta" not in p or not len(p["delta"]):
+            return
+        n = len(fr.pos)
+        r_i = fr.radii[p["i"]]
+        r_j = np.where(p["j"] < n, fr.radii[np.minimum(p["j"], n - 1)], np.inf)
+        depth = -p["delta"] / np.minimum(r_i, r_j)
+        k = int(np.argmax(depth))
+        if depth[k] >= 1.0:
+            what = "a wall" if p["j"][k] >= n else f"grain {p['j'][k]}"
+            raise BlowUp(f"grain {p['i'][k]} overlaps {what} by {depth[k]:.2f} x the smaller radius at "
+                         f"step {row['step']:.0f} (t = {row['time']:.4e} s): a centre is inside another "
+                         "body")
 
     def __init__(self, spec: SceneSpec, be, first_row):
         self.factor = spec.params.numerics.blowup_factor
@@ -153,26 +163,53 @@ class EnergyGuard:
         self.E_k0, self.E_p0 = first_row["E_k"], first_row["E_p"]
         R = float(np.max(spec.radii))
         d_rupt = 0.0 if be.V_b0 is None else float(rupture_distance(be.V_b0, spec.params.liquid.theta))
-        self.E_cap = be.n_bridges() * spec.params.liquid.xi * R * (d_rupt + R)
-        self.W_walls = 0.0
+        self.E_cap_each = spec.params.liquid.xi * R * (d_rupt + R)
+        self.n_bridges0 = first_row.get("n_bridges", 0)
+        mass = float(np.sum(spec.params.material.rho * 4 / 3 * math.pi * spec.radii[~spec.fixed] ** 3))
+        v_wall = max([float(np.linalg.norm(w.velocity)) for w in spec.walls] + [0.0])
+        self.E_wall_kinematic = 0.5 * mass * (2.0 * v_wall) ** 2
+        self.P_wall_max = 0.0
+        mob = ~spec.fixed
+        self.lo = np.min(spec.pos[mob] - spec.radii[mob, None], axis=0)
+        self.hi = np.max(spec.pos[mob] + spec.radii[mob, None], axis=0)
+        self.size = max(float(np.max(self.hi - self.lo)), 4 * R)
+        self.g = float(np.linalg.norm(spec.gravity))
+        v0 = float(np.max(np.linalg.norm(spec.vel[mob], axis=1))) if mob.any() else 0.0
+        self.v_scale = v0 + 2.0 * v_wall + 1e-2
         # a floor for scenes that start at rest: 1e-3 of the kinetic energy at 1 cm/s
-        self.scale_floor = 1e-3 * float(np.sum(spec.params.material.rho * 4 / 3 * math.pi
-                                              * spec.radii[~spec.fixed] ** 3)) * 1e-2 ** 2
+        self.scale_floor = 1e-3 * mass * 1e-2 ** 2
 
-    def check(self, row, dt_row):
-        wf = self.be.wall_forces()
+    def _check_escape(self, row, fr):
+        """A grain far outside the scene: further from the starting box than 100 box sizes plus
+        ten times the free-fall and flight distance its sources allow (a blown-up grain leaves
+        at hundreds of m/s; a physical one, even one fallen off the bed, stays far inside)."""
+        t = row["time"]
+        mob = ~fr.fixed
+        if not mob.any():
+            return
+        reach = (100.0 * self.size + 5.0 * self.g * t * t + 10.0 * self.v_scale * t)
+        d = np.max(np.maximum(self.lo - fr.pos[mob], fr.pos[mob] - self.hi), axis=1)
+        k = int(np.argmax(d))
+        if d[k] > reach:
+            raise BlowUp(f"a grain is {d[k]:.3g} m outside the scene's starting box (allowed "
+                         f"{reach:.3g} m) at step {row['step']:.0f} (t = {t:.4e} s): "
+                         f"{self.be.dt_report.diagnosis()}")
+
+    def check(self, row, fr, dt_row):
+        self._check_overlap(row, fr)
+        self._check_escape(row, fr)
+        wall_forces = fr.wall_forces
         for w, ws in enumerate(self.spec.walls):
-            if len(wf):
-                self.W_walls += abs(float(np.dot(wf[w], ws.velocity))) * dt_row
-        bound = (self.E_k0 + max(0.0, self.E_p0 - row["E_p"]) + self.W_walls + self.E_cap
-                 + self.scale_floor)
+            if len(wall_forces):
+                self.P_wall_max = max(self.P_wall_max, abs(float(np.dot(wall_forces[w], ws.velocity))))
+        W_walls = max(self.E_wall_kinematic, self.P_wall_max * row["time"])
+        E_cap = (self.n_bridges0 + row.get("bridges_formed", 0)) * self.E_cap_each
+        bound = (self.E_k0 + max(0.0, self.E_p0 - row["E_p"]) + W_walls + E_cap + self.scale_floor)
         if not math.isfinite(row["E_k"]) or row["E_k"] > self.factor * bound:
-            from .reference import BlowUp
-            rep = self.be.dt_report
-            raise BlowUp(f"kinetic energy {row['E_k']:.3e} J exceeds {self.factor:g} x its sources "
-                         f"({bound:.3e} J) at step {row['step']:.0f} (t = {row['time']:.4e} s): "
-                         f"dt = {rep.dt:.3e} s is {rep.dt / rep.critical:.2f} x the critical step of "
-                         f"the '{rep.limiting}' term ({rep.critical:.3e} s); reduce dt")
+            raise BlowUp(f"kinetic energy {row['E_k']:.3e} J exceeds {self.factor:g} x the energy "
+                         f"put in ({bound:.3e} J: initial kinetic, released potential, wall work, "
+                         f"capillary) at step {row['step']:.0f} (t = {row['time']:.4e} s): "
+                         f"{self.be.dt_report.diagnosis()}")
 
 
 def output_grid(spec: SceneSpec):
@@ -205,8 +242,9 @@ def simulate(spec: SceneSpec, be, on_row=None, label=None):
         t_a = time.perf_counter()
         be.advance(k_out)
         stepping += time.perf_counter() - t_a
-        rows.append(row_measures(spec, be))
-        guard.check(rows[-1], k_out * dt)
+        fr = be.frame()
+        rows.append(frame_measures(spec, fr))
+        guard.check(rows[-1], fr, k_out * dt)
         if on_row:
             on_row(r, be)
         if prog:
@@ -217,20 +255,19 @@ def simulate(spec: SceneSpec, be, on_row=None, label=None):
 def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=None,
               n_snapshots=6, extra_meta=None):
     """Run the scene; return the summary dict. Writes out_dir atomically."""
+    out_dir = rundir.check_out_dir(out_dir)   # refuse a path we may not replace, first
     be = make_backend(spec, backend)      # validates dt before anything is written
     dt = spec.params.numerics.dt
     k_out, n_rows = output_grid(spec)
     total = n_rows * k_out
-    parent = os.path.dirname(os.path.abspath(out_dir)) or "."
-    os.makedirs(parent, exist_ok=True)
-    tmp = os.path.join(parent, f".{os.path.basename(out_dir)}.tmp-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    os.makedirs(tmp)
+    tmp = rundir.make_tmp(out_dir)
     try:
         meta = {"scene": spec.name, "backend": backend, "params": spec.params.to_dict(),
                 "derived": derived_quantities(spec, be), "versions": versions(backend),
-                "git_commit": git_commit(), "command": argv or sys.argv,
-                "steps_per_output": k_out, "n_steps": total, "host": platform.node()}
+                "git_commit": git_commit(), "command": portable_command(argv or sys.argv),
+                "steps_per_output": k_out, "n_steps": total}
+        if os.environ.get("WETLIB_RECORD_HOST"):
+            meta["host"] = platform.node()
         if extra_meta:
             meta.update(extra_meta)
         write_json(os.path.join(tmp, "params.json"), meta)
@@ -256,25 +293,32 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
                         "particle_steps_per_s": spec.n_mobile * total / wall})
         write_json(os.path.join(tmp, "summary.json"), summary)
         be.close()
-        if os.path.exists(out_dir):
-            old = tmp + ".old"
-            os.replace(out_dir, old)
-            os.replace(tmp, out_dir)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out_dir)
+        rundir.commit(tmp, out_dir)
         return summary
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 
+def portable_command(argv):
+    """The command line with paths inside the repository made relative to it (no machine's
+    absolute paths in a committed params.json)."""
+    out = []
+    for a in argv:
+        a = str(a)
+        if os.path.isabs(a) and (a == ROOT or a.startswith(ROOT + os.sep)):
+            a = os.path.relpath(a, ROOT)
+        out.append(a)
+    return out
+
+
 def _snapshot(snaps, r, be):
-    pos, vel, radii, fixed = be.state()
+    fr = be.frame()
+    pos, vel, radii, fixed = fr.pos, fr.vel, fr.radii, fr.fixed
     snaps[f"pos_{r:05d}"] = pos.copy()
     snaps[f"vel_{r:05d}"] = vel.copy()
-    snaps[f"time_{r:05d}"] = np.array(be.time)
-    inter = be.interactions()
+    snaps[f"time_{r:05d}"] = np.array(fr.time)
+    inter = fr.pairs
     if inter is not None:
         snaps[f"pair_i_{r:05d}"] = inter["i"]
         snaps[f"pair_j_{r:05d}"] = inter["j"]
@@ -326,19 +370,17 @@ def summarize(spec: SceneSpec, rows):
         after = np.nonzero((np.arange(len(s)) > k) & (s < 0.5 * s[k]))[0]
         out["time_to_failure"] = float(t[after[0]]) if len(after) and s[k] > 0 else None
     nb = [r.get("n_bridges", 0) for r in rows]
+    # formed and ruptured separately: their difference alone (bridges_lost) hides both
     out.update({"bridges_initial": int(nb[0]), "bridges_final": int(nb[-1]),
-                "bridges_lost": int(nb[0] - nb[-1])})
+                "bridges_lost": int(nb[0] - nb[-1]),
+                "bridges_formed": int(rows[-1].get("bridges_formed", 0) - rows[0].get("bridges_formed", 0)),
+                "bridges_ruptured": int(rows[-1].get("bridges_ruptured", 0)
+                                        - rows[0].get("bridges_ruptured", 0))})
     for k in ("runout", "height", "n_fragments", "largest_fragment", "energy_budget_error"):
         if k in rows[-1]:
             out["final_" + k if not k.startswith("final") else k] = rows[-1][k]
     if "energy_budget_error" in rows[-1]:
         out["max_energy_budget_error"] = float(max(r["energy_budget_error"] for r in rows))
-    if spec.name == "column":
-        Ep0 = rows[0]["E_p"] - 0.0
-        out["E_p0"] = Ep0
-        out["peak_E_cx_over_Ep0"] = float(max(r["E_cx"] for r in rows) / Ep0)
-        out["peak_E_cz_over_Ep0"] = float(max(r["E_cz"] for r in rows) / Ep0)
-        out["final_height_over_H0"] = rows[-1]["height"] / spec.info["H0"]
-        # has the deposit come to rest? (runouts are final only when this is small)
-        out["final_E_k_over_Ep0"] = rows[-1]["E_k"] / Ep0
+    if spec.summarize is not None:
+        out.update(spec.summarize(spec, rows))
     return out

@@ -12,8 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import packing
+from . import measures, packing
 from .params import ParameterError, Params
+from .timestep import check_timestep, critical_timesteps
 
 
 @dataclass
@@ -42,6 +43,10 @@ class SceneSpec:
     focus_time: float = None            # a snapshot is taken here too (force-chain picture)
     wall_ramp_time: float = 0.0         # moving walls reach their speed linearly over this time
     info: dict = field(default_factory=dict)   # scene-level derived numbers for params.json
+    # the scene's own measures: (spec, frame) -> dict per output row, (spec, rows) -> dict
+    # for the summary; the runner knows no scene by name
+    row_measures: tuple = ()
+    summarize: object = None
 
     def __post_init__(self):
         n = len(self.pos)
@@ -60,8 +65,37 @@ class SceneSpec:
 
 
 def _positive(name, value):
-    if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and value > 0
+                                       and math.isfinite(value)):
         raise ParameterError(f"{name} = {value!r} is outside the allowed range (0, inf)")
+
+
+def _finite(name, value, low=0.0):
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
+                                       and value >= low):
+        raise ParameterError(f"{name} = {value!r} is outside the allowed range [{low:g}, inf)")
+
+
+def _common(n, seed, output_dt, n_min=2):
+    """The arguments every scene takes, checked before any packing is built."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < n_min:
+        raise ParameterError(f"n = {n!r} is outside the allowed range [{n_min}, inf)")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2 ** 32:
+        raise ParameterError(f"seed = {seed!r} is outside the allowed range [0, 2^32)")
+    _positive("output_dt", output_dt)
+
+
+def precheck_timestep(params: Params, d_min, d_max):
+    """The dt check before any packing is built (minutes at study size): the smallest grain
+    the packing can draw sets the masses, the expected mean diameter delta_0. The engine
+    checks again on the real packing, whose mean diameter differs by about 1 %."""
+    num = params.numerics
+    if num.allow_unsafe_dt:
+        return
+    delta0 = params.liquid.delta0_rel * 0.5 * (d_min + d_max)
+    rep = critical_timesteps([0.5 * d_min, 0.5 * d_min], params.material, params.liquid, num,
+                             delta0, has_walls=True, liquid_hold=int(num.bridge_every))
+    check_timestep(rep)
 
 
 def aggregate_packing(n, seed, params: Params):
@@ -80,11 +114,14 @@ def compression(params: Params, n=150, seed=0, wall_speed=0.05, strain=0.3, grav
     plate started at full speed hits the first grain like a hammer (force v sqrt(k m), some
     500 times the capillary force at 0.1 m/s), a spike that has nothing to do with strength.
     """
+    _common(n, seed, output_dt)
     _positive("wall_speed", wall_speed)
+    _finite("gravity", gravity)
     if not 0 < strain < 0.9:
         raise ParameterError(f"strain = {strain!r} is outside the allowed range (0, 0.9)")
     if not 0 <= ramp < 1:
         raise ParameterError(f"ramp = {ramp!r} is outside the allowed range [0, 1)")
+    precheck_timestep(params, packing.AggregateSpec.d_min, packing.AggregateSpec.d_max)
     pk = aggregate_packing(n, seed, params)
     pos, radii = pk["pos"], pk["radii"]
     z_lo = float(np.min(pos[:, 2] - radii))
@@ -108,7 +145,11 @@ def compression(params: Params, n=150, seed=0, wall_speed=0.05, strain=0.3, grav
 
 def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e-5):
     """Vertical impact (paper 3.1.2): lowest point at half the radius above a rigid plane."""
-    _positive("impact_speed", speed)
+    _common(n, seed, output_dt)
+    _positive("speed", speed)
+    if duration is not None:
+        _positive("duration", duration)
+    precheck_timestep(params, packing.AggregateSpec.d_min, packing.AggregateSpec.d_max)
     pk = aggregate_packing(n, seed, params)
     pos, radii = pk["pos"].copy(), pk["radii"]
     z_lo = float(np.min(pos[:, 2] - radii))
@@ -120,14 +161,12 @@ def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e
     t_hit = (math.sqrt(speed ** 2 + 2 * 9.81 * 0.25 * D) - speed) / 9.81
     if duration is None:
         duration = t_hit + 2.0 * D / speed
-    else:
-        _positive("duration", duration)
     info = _aggregate_info(pk, params, D)
     info["time_to_impact"] = t_hit
     return SceneSpec("impact", pos, radii, params, duration=duration, output_dt=output_dt,
                      vel=vel, walls=[WallSpec((0, 0, 0), (0, 0, 1), name="ground")],
                      gravity=(0, 0, -9.81), z_ref=0.0, focus_time=t_hit + 0.04 * D / speed,
-                     info=info)
+                     info=info, row_measures=(_impact_row,))
 
 
 def column(params: Params, n=600, seed=0, aspect=2.0, width_y=5e-3, duration=None,
@@ -136,14 +175,21 @@ def column(params: Params, n=600, seed=0, aspect=2.0, width_y=5e-3, duration=Non
 
     Without a duration the run lasts duration_factor x sqrt(H0 / g): 4 covers the collapse
     and most of the spreading (Lube et al. 2005), 8 the arrest of the deposit."""
-    pk = packing.column(packing.ColumnSpec(n=n, seed=seed, aspect=aspect, width_y=width_y,
-                                           rho=params.material.rho, kn=params.material.kn))
-    H0, L0 = float(pk["H0"]), float(pk["L0"])
+    _common(n, seed, output_dt, n_min=10)
+    _positive("aspect", aspect)
+    _positive("width_y", width_y)
     if duration is None:
         _positive("duration_factor", duration_factor)
-        duration = duration_factor * math.sqrt(H0 / 9.81)
     else:
         _positive("duration", duration)
+    col = packing.ColumnSpec(n=n, seed=seed, aspect=aspect, width_y=width_y,
+                             rho=params.material.rho, kn=params.material.kn)
+    col.validate()
+    precheck_timestep(params, col.d_min, col.d_max)
+    pk = packing.column(col)
+    H0, L0 = float(pk["H0"]), float(pk["L0"])
+    if duration is None:
+        duration = duration_factor * math.sqrt(H0 / 9.81)
     # the bed must cover the runout: extend it well beyond the column (dry runout ~ 1.2 a L0
     # to a^(2/3) L0, longer when the material is wet-lubricated but not cohesive)
     bed_len = L0 * (1.0 + 3.0 * max(1.0, aspect))
@@ -159,7 +205,26 @@ def column(params: Params, n=600, seed=0, aspect=2.0, width_y=5e-3, duration=Non
     return SceneSpec("column", pos, radii, params, duration=duration, output_dt=output_dt,
                      fixed=fixed, walls=[WallSpec((0, 0, 0), (1, 0, 0), name="back")],
                      gravity=(0, 0, -9.81), period_y=width_y, z_ref=0.0,
-                     stress_volume="none", info=info)
+                     stress_volume="none", info=info, row_measures=(_column_row,),
+                     summarize=_column_summary)
+
+
+def _column_row(spec, fr):
+    return measures.column_shape(fr.pos, fr.radii, fr.fixed, spec.info["L0"])
+
+
+def _column_summary(spec, rows):
+    Ep0 = rows[0]["E_p"]
+    return {"E_p0": Ep0,
+            "peak_E_cx_over_Ep0": float(max(r["E_cx"] for r in rows) / Ep0),
+            "peak_E_cz_over_Ep0": float(max(r["E_cz"] for r in rows) / Ep0),
+            "final_height_over_H0": rows[-1]["height"] / spec.info["H0"],
+            # has the deposit come to rest? (runouts are final only when this is small)
+            "final_E_k_over_Ep0": rows[-1]["E_k"] / Ep0}
+
+
+def _impact_row(spec, fr):
+    return measures.fragments(fr.bridge_pairs, len(fr.pos), fr.fixed)
 
 
 def _aggregate_info(pk, params: Params, D):

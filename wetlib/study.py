@@ -14,8 +14,12 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
+import re
 import sys
+
+from .errors import BlowUp, ParameterError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -43,37 +47,81 @@ def out_dir(name, quick):
     return os.path.join(ROOT, "results", "studies_quick" if quick else "studies", name)
 
 
+ROW_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,79}$")
+ROW_KEYS = {"id", "backend_override", "study_duration_factor", "max_bridge_every"}
+
+
+def _table_error(name, line, msg):
+    return ParameterError(f"studies/{name}.csv line {line}: {msg}")
+
+
 def read_rows(name, quick):
+    """The table's rows, each checked before anything runs: a safe unique id, known columns,
+    numbers in range, a known backend (ParameterError naming the file, line and column)."""
+    import inspect
+    from . import backends, scenes
+    from .params import Liquid, Numerics, Params
     scene, full, small, numerics_by_size = STUDIES[name]
     numerics = numerics_by_size[1 if quick else 0]
+    scene_keys = set(inspect.signature(scenes.SCENES[scene]).parameters) - {"params"}
+    allowed = ROW_KEYS | LIQUID_KEYS | scene_keys
     rows = {}
-    with open(os.path.join(ROOT, "studies", f"{name}.csv")) as f:
-        for r in csv.DictReader(f):
+    with open(os.path.join(ROOT, "studies", f"{name}.csv"), newline="") as f:
+        reader = csv.DictReader(f)
+        unknown = set(reader.fieldnames or ()) - allowed
+        if unknown:
+            raise _table_error(name, 1, f"unknown column(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
+        for r in reader:
+            line = reader.line_num
+            if None in r:
+                raise _table_error(name, line, f"{len(r[None])} cell(s) more than the header has")
+            rid = r.get("id") or ""
+            if not ROW_ID.match(rid):
+                raise _table_error(name, line, f"id = {rid!r}: letters, digits, '_', '.', '-' only, "
+                                   "starting with a letter or digit (it names files)")
+            if rid in rows:
+                raise _table_error(name, line, f"id = {rid!r} appears twice")
+            be = r.get("backend_override") or None
+            if be is not None and be not in backends.REGISTRY:
+                raise _table_error(name, line, f"backend_override = {be!r}: allowed values are "
+                                   f"{', '.join(backends.names())}")
             kw = dict(small if quick else full)
             liquid = {}
             row_numerics = dict(numerics)
             for k, v in r.items():
                 if k in ("id", "backend_override") or v in ("", None):
                     continue
+                try:
+                    x = float(v)
+                except ValueError:
+                    raise _table_error(name, line, f"{k} = {v!r}: a number is required") from None
+                if not math.isfinite(x):
+                    raise _table_error(name, line, f"{k} = {v!r}: a finite number is required")
                 if k == "study_duration_factor":
                     # the run length at study size only: a wet row runs to arrest at QUICK
                     # size, and at study size (15x the grains) to the wet rows' default length
                     if not quick:
-                        kw["duration_factor"] = float(v)
+                        kw["duration_factor"] = x
                     continue
                 if k == "max_bridge_every":
                     # only lowers k: a row under the cap keeps its numerics (and row file) as is
-                    if row_numerics.get("bridge_every", 1) > int(v):
-                        row_numerics["bridge_every"] = int(v)
+                    if row_numerics.get("bridge_every", 1) > int(x):
+                        row_numerics["bridge_every"] = int(x)
                     continue
-                (liquid if k in LIQUID_KEYS else kw)[k] = float(v)
+                (liquid if k in LIQUID_KEYS else kw)[k] = x
             if "duration_factor" in kw:        # a row's duration in sqrt(H0/g) wins over
                 kw.pop("duration", None)       # the size's default duration
             for key in ("n", "seed"):       # whole numbers (the table's cells read as floats)
                 if key in kw:
+                    if kw[key] != int(kw[key]):
+                        raise _table_error(name, line, f"{key} = {kw[key]!r}: a whole number is required")
                     kw[key] = int(kw[key])
-            rows[r["id"]] = {"scene": scene, "scene_kwargs": kw, "liquid": liquid,
-                             "numerics": row_numerics, "backend": r.get("backend_override") or None}
+            try:
+                Params(liquid=Liquid(**liquid), numerics=Numerics(**row_numerics))
+            except ParameterError as exc:
+                raise _table_error(name, line, f"row {rid}: {exc}") from None
+            rows[rid] = {"scene": scene, "scene_kwargs": kw, "liquid": liquid,
+                         "numerics": row_numerics, "backend": be}
     return rows
 
 
@@ -395,18 +443,29 @@ def main(argv=None):
     ap.add_argument("cmd", choices=["sync", "run", "figure"])
     ap.add_argument("name", choices=sorted(STUDIES))
     ap.add_argument("row", nargs="?")
-    ap.add_argument("--backend", default="yade", choices=["yade", "reference"])
+    from . import backends
+    ap.add_argument("--backend", default="yade", choices=backends.names())
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args(argv)
-    if a.cmd == "sync":
-        sync(a.name, a.quick)
-        return 0
-    if a.cmd == "run":
-        if not a.row:
-            ap.error("run needs a row id")
-        run(a.name, a.row, a.backend, a.quick)
-        return 0
-    return figure(a.name, a.quick)
+    try:
+        if a.cmd == "sync":
+            sync(a.name, a.quick)
+            return 0
+        if a.cmd == "run":
+            if not a.row:
+                ap.error("run needs a row id")
+            rows = read_rows(a.name, a.quick)
+            if a.row not in rows:
+                raise ParameterError(f"row = {a.row!r} is not in studies/{a.name}.csv")
+            run(a.name, a.row, a.backend, a.quick)
+            return 0
+        return figure(a.name, a.quick)
+    except ParameterError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except BlowUp as exc:
+        print(f"error: simulation diverged: {exc}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

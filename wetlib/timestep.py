@@ -10,8 +10,7 @@ from .forces import lubrication_coefficient
 from .params import Liquid, Material, Numerics
 
 
-class UnsafeTimeStep(ValueError):
-    """dt exceeds the safety fraction of the critical step (raised before the run)."""
+from .errors import UnsafeTimeStep  # noqa: F401 - re-exported
 
 
 def damped_oscillator_dt(k, m, c):
@@ -61,6 +60,15 @@ class TimeStepReport:
         out.append(f"  requested dt = {self.dt:.3e} s = {self.dt / self.critical:.3f} x critical "
                    f"(limit {self.safety:g} x; limiting term: {self.limiting})")
         return out
+
+    def diagnosis(self) -> str:
+        """dt against the critical step, and whether dt is the likely cause of a divergence."""
+        ratio = self.dt / self.critical
+        head = (f"dt = {self.dt:.3e} s is {ratio:.2f} x the critical step of the "
+                f"'{self.limiting}' term ({self.critical:.3e} s)")
+        if ratio > self.safety:
+            return head + f"; reduce dt (largest safe dt {self.safe_dt:.3e} s)"
+        return head + ", within the safe range: dt is not the likely cause (check the inputs)"
 
     def to_dict(self) -> dict:
         return {"terms": self.terms, "m_star_min": self.m_star, "critical_dt": self.critical,

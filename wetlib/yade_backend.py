@@ -19,7 +19,8 @@ import numpy as np
 
 from .bridges import LiquidBridges
 from .neighbours import VerletList, pair_geometry, pair_sum
-from .backends import walls_of
+from .backends import Frame, walls_of
+from .errors import BlowUp
 from .scenes import SceneSpec
 from .timestep import check_timestep, critical_timesteps
 from .yade_env import import_yade
@@ -299,12 +300,10 @@ class YadeBackend:
 
     def check(self):
         pos = _gather([s.pos for s in self.states], self.n)
-        if not np.isfinite(pos).all():
-            from .reference import BlowUp
+        vel = _gather([s.vel for s in self.states], self.n)
+        if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
             rep = self.dt_report
-            raise BlowUp(f"non-finite state at step {O.iter} (t = {O.time:.4e} s): dt = "
-                         f"{O.dt:.3e} s is {O.dt / rep.critical:.2f} x the critical step of the "
-                         f"'{rep.limiting}' term ({rep.critical:.3e} s); reduce dt")
+            raise BlowUp(f"non-finite state at step {O.iter} (t = {O.time:.4e} s): {rep.diagnosis()}")
 
     def _sample(self):
         """Contact forces as the law left them this step (before Newton), as arrays."""
@@ -313,10 +312,11 @@ class YadeBackend:
         for I in O.interactions:
             if not I.isReal:
                 continue
-            fn, fs, c, nv = I.phys.normalForce, I.phys.shearForce, I.geom.contactPoint, I.geom.normal
+            ge = I.geom
+            fn, fs, c, nv = I.phys.normalForce, I.phys.shearForce, ge.contactPoint, ge.normal
             rows.append((I.id1, I.id2, fn[0], fn[1], fn[2], fs[0], fs[1], fs[2],
-                         c[0], c[1], c[2], nv[0], nv[1], nv[2]))
-        a = np.array(rows, dtype=float).reshape(-1, 14)
+                         c[0], c[1], c[2], nv[0], nv[1], nv[2], -ge.penetrationDepth))
+        a = np.array(rows, dtype=float).reshape(-1, 15)
         id1, id2 = a[:, 0].astype(np.int64), a[:, 1].astype(np.int64)
         Fn, Fs, cp, nrm = a[:, 2:5], a[:, 5:8], a[:, 8:11], a[:, 11:14]
         allst = self.states + self.wall_states_all
@@ -345,7 +345,7 @@ class YadeBackend:
             j = np.where(w1, wall_of[np.minimum(id1, len(wall_of) - 1)],
                          np.where(id2 >= n, wall_of[np.minimum(id2, len(wall_of) - 1)], id2))
         f = np.where(w1[:, None], -f2, f2)
-        self.sample = dict(i=i, j=j, f=f, cp=cp, pos=pos[:n], vel=vel[:n])
+        self.sample = dict(i=i, j=j, f=f, cp=cp, pos=pos[:n], vel=vel[:n], delta=a[:, 14])
 
     def state(self):
         pos = _gather([s.pos for s in self.states], self.n)
@@ -370,7 +370,7 @@ class YadeBackend:
             d[:, 1] -= self.spec.period_y * np.round(d[:, 1] / self.spec.period_y)
         branch = np.where(is_wall[:, None], s["cp"] - s["pos"][i], d)
         out = {"i": i, "j": j, "branch": branch, "f_contact": s["f"],
-               "contact": np.ones(len(i), dtype=bool)}
+               "contact": np.ones(len(i), dtype=bool), "delta": s["delta"]}
         if self.liquid is not None and self.liquid.last is not None:
             L = self.liquid.last
             g = L["g"]
@@ -382,6 +382,7 @@ class YadeBackend:
             out["f_capillary"] = np.concatenate([z, L["fc"][:, None] * g.n])
             out["f_viscous"] = np.concatenate([z, L["fv"][:, None] * g.n])
             out["contact"] = np.concatenate([out["contact"], np.zeros(len(g.i), bool)])
+            out["delta"] = np.concatenate([s["delta"], g.delta])
             out["bridge"] = np.concatenate([np.zeros(len(i), bool), L["alive"]])
         return out
 
@@ -407,6 +408,15 @@ class YadeBackend:
 
     def bridge_pairs(self):
         return None if self.liquid is None else self.liquid.bridges.pairs(self.n + len(self.spec.walls))
+
+    def frame(self) -> Frame:
+        pos, vel, radii, fixed = self.state()
+        b = None if self.liquid is None else self.liquid.bridges
+        return Frame(time=O.time, step=O.iter, pos=pos, vel=vel, radii=radii, fixed=fixed,
+                     pairs=self.interactions(), wall_forces=self.wall_forces(),
+                     n_bridges=self.n_bridges(), bridge_pairs=self.bridge_pairs(),
+                     bridges_formed=0 if b is None else b.n_formed,
+                     bridges_ruptured=0 if b is None else b.n_ruptured)
 
     def close(self):
         O.reset()

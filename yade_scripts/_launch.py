@@ -1,21 +1,23 @@
-"""Shared entry for the yade_scripts: run one scene on the YADE backend, exit non-zero on failure."""
+"""Shared entry for the yade_scripts: the scene runs in module mode, with no network server.
+
+YADE's launcher (`yade -n -x script.py`) opens a Python console on 0.0.0.0:9000 and an
+unauthenticated XMLRPC server on 0.0.0.0:21000 before it runs the script. This entry
+replaces the launcher's process at once (exec) by `/usr/bin/python3 -m wetlib run SCENE
+--backend yade ...`, which imports YADE as a module and opens no port. Python's sockets are
+not inherited across exec (PEP 446), so both servers close with the launcher's image; they
+are open only for the second or so that the launcher takes to reach this script.
+"""
 import os
 import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PY = "/usr/bin/python3"
 
 
 def launch(scene):
-    from wetlib.cli import main
     args = [a for a in sys.argv[1:] if a != "--"]
-    try:
-        code = main(["run", scene, "--backend", "yade"] + args)
-    except SystemExit as exc:        # argparse --help / usage errors
-        code = exc.code if isinstance(exc.code, int) else 1
-    except Exception as exc:         # noqa: BLE001 - report, then fail the batch job
-        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
-        code = 1
     sys.stdout.flush()
     sys.stderr.flush()
-    # yade's launcher ignores sys.exit codes in some paths: leave through os._exit
-    os._exit(code)
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    os.chdir(os.environ.get("PWD", os.getcwd()))
+    os.execve(PY, [PY, "-m", "wetlib", "run", scene, "--backend", "yade"] + args, env)
