@@ -32,7 +32,7 @@ $(STAMP):
 	@touch $@
 
 test: setup
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -n 2 tests
 
 demo: setup
 	$(PY) -m wetlib demo --out results/demo

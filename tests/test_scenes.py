@@ -129,7 +129,7 @@ def test_failed_run_keeps_previous_result(tmp_path):
         pass
 
     import wetlib.runner as runner
-    orig = runner.row_measures
+    orig = runner.frame_measures
     calls = {"n": 0}
 
     def failing(*a, **k):
@@ -138,12 +138,12 @@ def test_failed_run_keeps_previous_result(tmp_path):
             raise Boom()
         return orig(*a, **k)
 
-    runner.row_measures = failing
+    runner.frame_measures = failing
     try:
         with pytest.raises(Boom):
             run_scene(spec, "reference", str(out), progress=False)
     finally:
-        runner.row_measures = orig
+        runner.frame_measures = orig
     assert (out / "timeseries.csv").read_text() == before
     assert sorted(os.listdir(tmp_path)) == ["run"]        # no temporary left behind
 

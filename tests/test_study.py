@@ -38,3 +38,20 @@ def test_study_duration_factor_sets_the_length_at_study_size_only():
     assert quick["g010_a2"]["scene_kwargs"]["duration_factor"] == 8.0
     assert full["g010_a2"]["scene_kwargs"]["duration_factor"] == 4.0
     assert full["dry_a2"]["scene_kwargs"]["duration_factor"] == 8.0
+
+
+def test_lube_constants_are_the_published_ones():
+    """Lube et al. 2005, PRE 72, 041301: 1.2 a below a ~ 1.8, 1.9 a^(2/3) above a ~ 2.8."""
+    import math
+    from wetlib.laws import LUBE_2005, fit_power_law, lube_runout
+    assert LUBE_2005["low_coefficient"] == 1.2 and LUBE_2005["low_a_max"] == 1.8
+    assert LUBE_2005["high_coefficient"] == 1.9 and LUBE_2005["high_a_min"] == 2.8
+    assert abs(LUBE_2005["high_exponent"] - 2 / 3) < 1e-15
+    assert lube_runout(1.0) == 1.2
+    assert math.isnan(float(lube_runout(2.2)))          # the transition has no formula
+    # the issue's check values: a = 3.24 -> 4.16, a = 4.33 -> 5.05
+    assert abs(float(lube_runout(3.24)) - 4.16) < 0.005
+    assert abs(float(lube_runout(4.33)) - 5.05) < 0.01
+    # the fit recovers an exact power law
+    f = fit_power_law([3.0, 4.0, 5.0], [1.9 * a ** 0.7 for a in (3.0, 4.0, 5.0)])
+    assert abs(f["b"] - 0.7) < 1e-12 and abs(f["c"] - 1.9) < 1e-12

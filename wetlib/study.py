@@ -318,6 +318,7 @@ def figure(name, quick):
                 label=lambda r: f"eta = {Liquid(**r['row']['liquid']).eta:g} Pa s "
                                 f"({r['meta']['backend']})")
         _lube_plot(base, runs)
+        _write_lube_table(base, runs)
         _cohesion_plot(base, {quick: runs, not quick: _load(name, not quick)[1]})
         extra = {}
         diff = _backend_pair(runs, "dry_a2_yade", "dry_a2_ref", "E_cx")
@@ -349,40 +350,89 @@ def _rumpf_plot(base, runs, ids, dry_peak):
     _save(fig, os.path.join(base, "compression_peak_vs_rumpf.png"))   # atomic: temporary name, then rename
 
 
+def _dry_runouts(runs):
+    """(aimed a, measured a, runout) of the dry aspect-ratio rows (seeds included)."""
+    sel = [r for rid, r in runs.items() if rid.startswith("dry_a") and r["row"]["backend"] is None]
+    return sel, [(r["row"]["scene_kwargs"]["aspect"], r["meta"]["derived"]["scene"]["aspect_ratio"],
+                  r["summary"]["final_runout"]) for r in sel]
+
+
+def lube_comparison(runs):
+    """Per aimed aspect ratio: mean measured a, runouts, mean, spread, Lube's value and the
+    deviation; and the exponent fitted above a = 2.8 (all packings as points)."""
+    import numpy as np
+    from .laws import LUBE_2005, fit_power_law, lube_regime, lube_runout
+    _, pts = _dry_runouts(runs)
+    groups = {}
+    for aim, a, y in pts:
+        groups.setdefault(aim, []).append((a, y))
+    table = []
+    for aim, g in sorted(groups.items()):
+        a, y = np.array(g).T
+        law = float(lube_runout(a.mean()))
+        table.append({"aspect_aimed": aim, "a_mean": float(a.mean()), "n_packings": len(y),
+                      "runout_mean": float(y.mean()), "runout_min": float(y.min()),
+                      "runout_max": float(y.max()),
+                      "runout_std": float(y.std(ddof=1)) if len(y) > 1 else float("nan"),
+                      "lube_regime": lube_regime(a.mean()), "lube_runout": law,
+                      "mean_vs_lube": float(y.mean() / law - 1) if np.isfinite(law) else float("nan")})
+    hi = [(a, y) for _, a, y in pts if a >= LUBE_2005["high_a_min"]]
+    fit = fit_power_law(*np.array(hi).T) if len({round(a, 1) for a, _ in hi}) >= 2 else None
+    return table, fit
+
+
 def _lube_plot(base, runs):
-    """Dry runout against aspect ratio beside Lube et al. (2005) planar scaling."""
+    """Dry runout against aspect ratio beside Lube et al. (2005), both published branches."""
     import numpy as np
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    sel = [r for rid, r in runs.items() if rid.startswith("dry_a") and r["row"]["backend"] is None]
-    pts = [(r["meta"]["derived"]["scene"]["aspect_ratio"], r["summary"]["final_runout"]) for r in sel]
+    from .laws import LUBE_2005 as L, lube_runout
+    sel, pts = _dry_runouts(runs)
     if len(pts) < 2:
         return
+    table, fit = lube_comparison(runs)
     # is the deposit at rest? (kinetic energy left at the end, over the initial potential)
     ek = max(r["summary"].get("final_E_k_over_Ep0", np.nan) for r in sel)
     rest = (f"at rest: E_k / E_p0 <= {ek:.0e} at the end" if ek < 1e-3
             else f"NOT at rest: E_k / E_p0 up to {ek:.0e} at the end")
-    a = np.linspace(0.5, 5, 100)
-    fig, ax = plt.subplots(figsize=(5, 4))
-    ax.plot(a, np.where(a < 1.8, 1.2 * a, 1.2 * 1.8 ** (1 / 3) * a ** (2 / 3)), "k--",
-            label="Lube et al. 2005: 1.2 a (a < 1.8), ~a^(2/3) above")
-    # packings of other seeds at the same aimed aspect: their spread is the model's scatter
-    groups = {}
-    for r, pt in zip(sel, pts):
-        groups.setdefault(r["row"]["scene_kwargs"]["aspect"], []).append(pt)
-    for i, (_, g) in enumerate(sorted(groups.items())):
-        x, y = np.array(g).T
-        ax.plot(x, y, ".", color="C0", alpha=0.5,
-                label="one packing (seed)" if i == 0 else None)
-        ax.errorbar(x.mean(), y.mean(), yerr=[[y.mean() - y.min()], [y.max() - y.mean()]],
+    fig, ax = plt.subplots(figsize=(5.5, 4.2))
+    a_lo = np.linspace(0.5, L["low_a_max"], 50)
+    a_hi = np.linspace(L["high_a_min"], 6, 50)
+    ax.plot(a_lo, lube_runout(a_lo), "k--", label=f"Lube et al. 2005: {L['low_coefficient']} a")
+    ax.plot(a_hi, lube_runout(a_hi), "k-.", label=f"Lube et al. 2005: {L['high_coefficient']} a^(2/3)")
+    ax.axvspan(L["low_a_max"], L["high_a_min"], color="0.9", label="transition (no published law)")
+    _, a_pts, y_pts = np.array(pts).T
+    ax.plot(a_pts, y_pts, ".", color="C0", alpha=0.5, label="one packing (seed)")
+    for i, row in enumerate(table):
+        m = row["runout_mean"]
+        ax.errorbar(row["a_mean"], m, yerr=[[m - row["runout_min"]], [row["runout_max"] - m]],
                     fmt="o", color="C0", capsize=3,
                     label="this model, dry: mean and range over seeds" if i == 0 else None)
+    if fit is not None:
+        ax.plot(a_hi, fit["c"] * a_hi ** fit["b"], "C1:",
+                label=f"fit above a = 2.8: exponent {fit['b']:.2f} "
+                      f"(95 %: {fit['b_lo']:.2f} to {fit['b_hi']:.2f})")
     ax.set_xlabel("aspect ratio a = H0 / L0 (-)")
     ax.set_ylabel("runout (L - L0) / L0 (-)")
-    ax.set_title(f"dry column collapse against the planar scaling\n(deposits {rest})", fontsize=9)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(f"dry column collapse against {L['citation']}\n(deposits {rest})", fontsize=8)
+    ax.legend(fontsize=7, loc="lower right")
     _save(fig, os.path.join(base, "collapse_runout_scaling.png"))   # atomic: temporary name, then rename
+
+
+def _write_lube_table(base, runs):
+    import pandas as pd
+    table, fit = lube_comparison(runs)
+    if not table:
+        return
+    df = pd.DataFrame(table)
+    if fit is not None:
+        df.attrs = fit
+        for k, v in fit.items():
+            df[f"fit_above_2p8_{k}"] = v
+    tmp = os.path.join(base, "collapse_lube_comparison.csv.tmp")
+    df.to_csv(tmp, index=False)
+    os.replace(tmp, os.path.join(base, "collapse_lube_comparison.csv"))
 
 
 def _cohesion_plot(base, runs_by_quick):
