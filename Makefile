@@ -9,7 +9,7 @@ QFLAG   := $(if $(filter 1,$(QUICK)),--quick,)
 SDIR    := results/$(if $(filter 1,$(QUICK)),studies_quick,studies)
 STUDIES := compression impact collapse
 
-.PHONY: setup test demo bench workprecision stability clean help $(addprefix study-,$(STUDIES)) studies
+.PHONY: setup test demo bench workprecision stability clean help $(addprefix study-,$(STUDIES)) studies study-status
 
 help:
 	@echo "make demo   - set up, then run one small scene of each kind and draw its pictures"
@@ -58,20 +58,32 @@ stability: setup
 clean:
 	rm -rf $(STAMP) runs cache
 
-# Studies: one make target a row of studies/<name>.csv. `sync` rewrites a row's file only when
-# the row changed, so make re-runs exactly those rows; the figures are redrawn after them.
+# Studies: one make target a row of studies/<name>.csv that is not done. "Done" is decided by
+# content, never by file times (git keeps none): a row is done when its summary.json records
+# the hash of its definition, its backend and wetlib.MODEL_VERSION (`python3 -m wetlib.study
+# status NAME`). Stale rows (the hash differs) are kept unless RERUN_STALE=1; each is named
+# with what changed. The figures and tables are redrawn after the rows.
+RERUN_STALE ?= 0
 ifneq ($(filter study-% studies,$(MAKECMDGOALS)),)
-SYNC = $$(shell $(PY) -m wetlib.study sync $(1) $(QFLAG))
+TODO = $$(shell $(PY) -m wetlib.study todo $(1) $(QFLAG) --backend $(BACKEND) $(if $(filter 1,$(RERUN_STALE)),--stale,) || echo TABLE-ERROR)
 endif
 define STUDY_template
-$(1)_ROWS := $(SYNC)
-$(SDIR)/$(1)/%/summary.json: $(SDIR)/$(1)/rows/%.json | $(STAMP)
+$(1)_TODO := $(TODO)
+ifneq ($$(findstring TABLE-ERROR,$$($(1)_TODO)),)
+$$(error studies/$(1).csv is not valid (the line above says why))
+endif
+$(SDIR)/$(1)/.row-%: | $(STAMP)
+	@mkdir -p $(SDIR)/$(1)
 	@echo "study $(1): row $$* (BACKEND=$(BACKEND) unless the row pins one) -> $(SDIR)/$(1)/$$*.log"
 	@$(PY) -m wetlib.study run $(1) $$* --backend $(BACKEND) $(QFLAG) > $(SDIR)/$(1)/$$*.log 2>&1 \
 	  || { echo "study $(1): row $$* FAILED, end of its log:"; tail -n 15 $(SDIR)/$(1)/$$*.log; exit 1; }
-study-$(1): $$(patsubst %,$(SDIR)/$(1)/%/summary.json,$$($(1)_ROWS))
+study-$(1): $$(patsubst %,$(SDIR)/$(1)/.row-%,$$($(1)_TODO))
 	$(PY) -m wetlib.study figure $(1) $(QFLAG)
 endef
 $(foreach s,$(STUDIES),$(eval $(call STUDY_template,$(s))))
 
 studies: $(addprefix study-,$(STUDIES))
+
+# done, stale (with what changed) or missing, for every row of every study
+study-status:
+	@for s in $(STUDIES); do $(PY) -m wetlib.study status $$s $(QFLAG) --backend $(BACKEND); done

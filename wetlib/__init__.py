@@ -14,4 +14,11 @@ import os as _os
 _os.environ.setdefault("OMP_NUM_THREADS", "1")
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+
+# The version of the *results*: bump it when a change alters what a run computes by design
+# (force law, integrator, packing, a default). A study row is done when its summary records
+# this version, its row definition and its backend (wetlib.study.row_hash); refactors that
+# leave results bit for bit the same do not invalidate hours of committed rows. The test
+# that re-runs a committed row (tests/test_study_done.py) catches a forgotten bump.
+MODEL_VERSION = "1"

@@ -253,7 +253,7 @@ def simulate(spec: SceneSpec, be, on_row=None, label=None):
 
 
 def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=None,
-              n_snapshots=6, extra_meta=None):
+              n_snapshots=6, extra_meta=None, extra_summary=None):
     """Run the scene; return the summary dict. Writes out_dir atomically."""
     out_dir = rundir.check_out_dir(out_dir)   # refuse a path we may not replace, first
     be = make_backend(spec, backend)      # validates dt before anything is written
@@ -291,6 +291,7 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
         summary = summarize(spec, rows)
         summary.update({"wall_s": wall, "n_steps": total, "backend": backend,
                         "particle_steps_per_s": spec.n_mobile * total / wall})
+        summary.update(extra_summary or {})
         write_json(os.path.join(tmp, "summary.json"), summary)
         be.close()
         rundir.commit(tmp, out_dir)

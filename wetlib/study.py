@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import math
 import os
@@ -125,7 +126,79 @@ def read_rows(name, quick):
     return rows
 
 
+def row_hash(row, backend):
+    """What defines a row's result: its definition, the engine, and the model version."""
+    from . import MODEL_VERSION
+    text = json.dumps({"row": row, "backend": backend, "model_version": MODEL_VERSION},
+                      sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def row_state(name, rid, row, backend, quick):
+    """('done' | 'stale' | 'missing', why) for one row, read from its summary.json alone."""
+    from . import MODEL_VERSION
+    be = row["backend"] or backend
+    path = os.path.join(out_dir(name, quick), rid, "summary.json")
+    if not os.path.exists(path):
+        return "missing", "no summary.json"
+    try:
+        with open(path) as f:
+            s = json.load(f)
+    except (OSError, ValueError) as exc:
+        return "stale", f"unreadable summary.json ({exc})"
+    if s.get("row_hash") == row_hash(row, be):
+        return "done", ""
+    st = s.get("row_stamp")
+    if not st:
+        return "stale", "summary.json records no row hash (run before content stamps)"
+    why = []
+    if st.get("backend") != be:
+        why.append(f"backend {st.get('backend')} -> {be}")
+    if st.get("model_version") != MODEL_VERSION:
+        why.append(f"model_version {st.get('model_version')} -> {MODEL_VERSION}")
+    old = st.get("row", {})
+    for part in ("scene", "scene_kwargs", "liquid", "numerics", "backend"):
+        a, b = old.get(part), row.get(part)
+        if isinstance(a, dict) and isinstance(b, dict):
+            for k in sorted(set(a) | set(b)):
+                if a.get(k) != b.get(k):
+                    why.append(f"{part}.{k} {a.get(k)!r} -> {b.get(k)!r}")
+        elif a != b:
+            why.append(f"{part} {a!r} -> {b!r}")
+    return "stale", "; ".join(why) or "row hash differs"
+
+
+def todo(name, quick, backend, stale=False, stream=sys.stderr):
+    """The rows to run: missing ones, and stale ones only when asked (a line says why)."""
+    out = []
+    for rid, row in read_rows(name, quick).items():
+        state, why = row_state(name, rid, row, backend, quick)
+        if state == "missing":
+            out.append(rid)
+        elif state == "stale":
+            if stale:
+                print(f"study {name}: row {rid} is stale and re-runs ({why})", file=stream)
+                out.append(rid)
+            else:
+                print(f"study {name}: row {rid} is stale, kept ({why}); RERUN_STALE=1 re-runs it",
+                      file=stream)
+    return out
+
+
+def status(name, quick, backend, stream=sys.stdout):
+    rows = read_rows(name, quick)
+    counts = {}
+    for rid, row in rows.items():
+        state, why = row_state(name, rid, row, backend, quick)
+        counts[state] = counts.get(state, 0) + 1
+        print(f"{rid:20s} {state:8s} {why}", file=stream)
+    print(f"{name}{' (QUICK)' if quick else ''}: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())),
+          file=stream)
+    return counts
+
+
 def sync(name, quick):
+    """Write the row files (for `run`); print the row ids. Writes only what changed."""
     d = os.path.join(out_dir(name, quick), "rows")
     os.makedirs(d, exist_ok=True)
     rows = read_rows(name, quick)
@@ -140,17 +213,57 @@ def sync(name, quick):
 
 
 def run(name, rid, backend, quick):
-    from . import scenes
+    """Run one row from the table itself (not from a file that make's times could outdate)."""
+    from . import MODEL_VERSION, scenes
     from .params import Liquid, Numerics, Params
     from .plots import plot_run
     from .runner import run_scene
-    row = json.load(open(os.path.join(out_dir(name, quick), "rows", f"{rid}.json")))
+    row = read_rows(name, quick)[rid]
     params = Params(liquid=Liquid(**row["liquid"]), numerics=Numerics(**row["numerics"]))
     spec = scenes.SCENES[row["scene"]](params, **row["scene_kwargs"])
     be = row["backend"] or backend
     d = os.path.join(out_dir(name, quick), rid)
-    run_scene(spec, be, d, extra_meta={"study": name, "row": rid, "quick": quick})
+    stamp = {"row_hash": row_hash(row, be),
+             "row_stamp": {"row": row, "backend": be, "model_version": MODEL_VERSION}}
+    run_scene(spec, be, d, extra_meta={"study": name, "row": rid, "quick": quick},
+              extra_summary=stamp)
     plot_run(d)
+
+
+def stamp_legacy(name, quick):
+    """Stamp rows run before content stamps, after checking their params.json against the
+    row: the liquid, the numerics, the grain count, the backend, the row id and the size.
+    A row that does not match stays unstamped (stale)."""
+    from . import MODEL_VERSION
+    from .rundir import write_json
+    for rid, row in read_rows(name, quick).items():
+        d = os.path.join(out_dir(name, quick), rid)
+        try:
+            meta = json.load(open(os.path.join(d, "params.json")))
+            summ = json.load(open(os.path.join(d, "summary.json")))
+        except (OSError, ValueError):
+            continue
+        if "row_hash" in summ:
+            continue
+        p = meta["params"]
+        be = meta["backend"]
+        checks = {
+            "row id": meta.get("row") == rid and meta.get("study") == name,
+            "size": bool(meta.get("quick")) == bool(quick),
+            "backend": row["backend"] in (None, be),
+            "liquid": all(p["liquid"].get(k) == v for k, v in row["liquid"].items()),
+            "numerics": all(p["numerics"].get(k) == v for k, v in row["numerics"].items()),
+            "n": meta["derived"]["n_particles"] == row["scene_kwargs"].get("n"),
+        }
+        bad = [k for k, ok in checks.items() if not ok]
+        if bad:
+            print(f"{name}/{rid}: not stamped, params.json differs in {', '.join(bad)}")
+            continue
+        summ["row_hash"] = row_hash(row, be)
+        summ["row_stamp"] = {"row": row, "backend": be, "model_version": MODEL_VERSION,
+                             "stamped_from": "params.json (run before content stamps)"}
+        write_json(os.path.join(d, "summary.json"), summ)
+        print(f"{name}/{rid}: stamped ({be})")
 
 
 # ------------------------------------------------------------------ figures and tables
@@ -182,7 +295,7 @@ def _table(base, name, runs, extra=None):
                **r["row"]["scene_kwargs"]}
         rec.update({k: r["summary"].get(k) for k in keys if k in r["summary"]})
         if r["row"]["scene"] == "column":
-            rec["final_n_off_bed"] = _final_n_off_bed(base, rid, r)
+            rec["final_n_off_bed"] = r["summary"].get("final_n_off_bed", _final_n_off_bed(base, rid, r))
         rec.update((extra or {}).get(rid, {}))
         rows.append(rec)
     import pandas as pd
@@ -197,7 +310,10 @@ def _final_n_off_bed(base, rid, run):
     timeseries had this column have it there too)."""
     import numpy as np
     from .measures import column_shape
-    snaps = np.load(os.path.join(base, rid, "snapshots.npz"))
+    path = os.path.join(base, rid, "snapshots.npz")
+    if not os.path.exists(path):      # snapshots are not tracked in git: regenerate by re-running
+        return float("nan")
+    snaps = np.load(path)
     last = max(k for k in snaps.files if k.startswith("pos_"))
     L0 = run["meta"]["derived"]["scene"]["L0"]
     return column_shape(snaps[last], snaps["radii"], snaps["fixed"], L0)["n_off_bed"]
@@ -490,16 +606,26 @@ def _cohesion_plot(base, runs_by_quick):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python3 -m wetlib.study", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("cmd", choices=["sync", "run", "figure"])
+    ap.add_argument("cmd", choices=["sync", "todo", "status", "run", "figure", "stamp-legacy"])
     ap.add_argument("name", choices=sorted(STUDIES))
     ap.add_argument("row", nargs="?")
     from . import backends
     ap.add_argument("--backend", default="yade", choices=backends.names())
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--stale", action="store_true", help="todo: re-run stale rows too")
     a = ap.parse_args(argv)
     try:
         if a.cmd == "sync":
             sync(a.name, a.quick)
+            return 0
+        if a.cmd == "todo":
+            print(" ".join(todo(a.name, a.quick, a.backend, a.stale)))
+            return 0
+        if a.cmd == "status":
+            status(a.name, a.quick, a.backend)
+            return 0
+        if a.cmd == "stamp-legacy":
+            stamp_legacy(a.name, a.quick)
             return 0
         if a.cmd == "run":
             if not a.row:
