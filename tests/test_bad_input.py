@@ -59,13 +59,15 @@ CLI_CASES = [
     (["run", "compression", "--out", "{s}/afile"] + FAST, "not a directory"),
     (["run", "compression", "--out", ""] + FAST, "--out"),
     (["run", "compression", "--out", "."] + FAST, "--out"),
+] + ([] if os.geteuid() == 0 else [       # root writes into a mode-555 directory
     (["run", "compression", "--out", "{s}/readonly/x"] + FAST, "not writable"),
+]) + [
     (["run", "compression", "--out", "{s}/afile/x"] + FAST, "is a file"),
     (["run", "compression", "--out", "/proc/x"] + FAST, "--out"),
     (["run", "compression", "--out", "{s}/good", "--output-dt", "nan"] + FAST, "output_dt"),
     (["run", "compression", "--out", "{s}/good", "--output-dt", "inf"] + FAST, "output_dt"),
     (["run", "compression", "--out", "{s}/good", "--output-dt", "0"] + FAST, "output_dt"),
-    (["run", "compression", "--out", "{s}/good", "--output-dt", "-1e-5"] + FAST, "output_dt"),
+    (["run", "compression", "--out", "{s}/good", "--output-dt=-1e-5"] + FAST, "output_dt"),
     (["run", "compression", "--out", "{s}/good", "--seed", "-1"] + FAST, "seed"),
     (["run", "column", "--out", "{s}/good", "--aspect", "inf"] + FAST, "aspect"),
     (["run", "column", "--out", "{s}/good", "--aspect", "0"] + FAST, "aspect"),

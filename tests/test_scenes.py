@@ -113,8 +113,8 @@ def test_column_collapse_smoke(backend, tmp_path):
 
 def test_unsafe_dt_refused_before_any_file(tmp_path):
     p = Params(liquid=Liquid(eta=10.0), numerics=Numerics(dt=8e-8))
-    spec = scenes.compression(p, n=40, strain=0.05)
-    with pytest.raises(UnsafeTimeStep):
+    with pytest.raises(UnsafeTimeStep):       # refused by the scene, before its packing
+        spec = scenes.compression(p, n=40, strain=0.05)
         run_scene(spec, "reference", str(tmp_path / "bad"), progress=False)
     assert not os.listdir(tmp_path)
 
@@ -198,7 +198,8 @@ def test_yade_periodic_cell_holds_a_tall_column():
                      period_y=5e-3, stress_volume="none")
     be = make_backend(spec, "yade")
     be.advance(3)
-    pos, vel, _, _ = be.state()
+    fr = be.frame()
+    pos, vel = fr.pos, fr.vel
     assert np.allclose(vel[:, 2], -9.81 * 3 * DRY.numerics.dt)   # both in free fall
     be.close()
 

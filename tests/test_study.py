@@ -2,6 +2,8 @@
 
 A study-size row refused only after its packing (minutes to build) would fail late; this
 checks each row at the smallest grains the scene can hold (the dt check's worst pair)."""
+import os
+
 import pytest
 
 from wetlib import packing, study
@@ -55,3 +57,22 @@ def test_lube_constants_are_the_published_ones():
     # the fit recovers an exact power law
     f = fit_power_law([3.0, 4.0, 5.0], [1.9 * a ** 0.7 for a in (3.0, 4.0, 5.0)])
     assert abs(f["b"] - 0.7) < 1e-12 and abs(f["c"] - 1.9) < 1e-12
+
+
+def test_packing_cache_key_covers_every_module_on_its_path(tmp_path):
+    """A change to the bridge life cycle (used by wet relaxed packings) must make a new key."""
+    import shutil
+    from wetlib import packing
+    src = packing.packing_sources()
+    for name in ("packing.py", "reference.py", "bridges.py", "forces.py", "neighbours.py",
+                 "timestep.py", "params.py", "measures.py"):
+        assert name in src
+    here = tmp_path / "wetlib"
+    shutil.copytree(os.path.dirname(packing.__file__), here)
+    before = packing._code_hash(str(here))
+    for name in src:
+        with open(here / name, "a") as f:
+            f.write("\n# changed\n")
+        after = packing._code_hash(str(here))
+        assert after != before, name
+        before = after

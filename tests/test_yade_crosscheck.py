@@ -14,7 +14,7 @@ DRY = Liquid(gamma_s=0.0, eta=0.0)
 
 
 def both(spec, n_steps, chunk=None):
-    from wetlib.backends import ReferenceBackend
+    from wetlib.reference_backend import ReferenceBackend
     from wetlib.yade_backend import YadeBackend
     out = []
     for cls in (ReferenceBackend, YadeBackend):
@@ -25,7 +25,8 @@ def both(spec, n_steps, chunk=None):
             k = min(chunk or n_steps, n_steps - done)
             be.advance(k)
             done += k
-            pos, vel, _, _ = be.state()
+            fr = be.frame()
+            pos, vel = fr.pos, fr.vel
             hist.append((pos.copy(), vel.copy()))
         out.append((be, hist))
     return out

@@ -10,6 +10,8 @@ An engine refuses, before anything is built, a setting it would record but not a
 """
 from __future__ import annotations
 
+import copy
+import dataclasses
 import importlib
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Protocol
@@ -144,7 +146,9 @@ def make_backend(spec: SceneSpec, name: str) -> Backend:
     check_supported(spec.params, name, spec.wet)
     if not e.available():
         raise Unsupported(f"backend = {name!r} is not installed here (run `make setup`)")
-    resolve_numerics(spec.params, name)
+    # the engine gets its own copy of the parameters, its defaults filled in (a Params shared
+    # between runs on two engines must not carry one engine's choice to the other)
+    spec = dataclasses.replace(spec, params=resolve_numerics(copy.deepcopy(spec.params), name))
     return e.load()(spec)
 
 

@@ -13,6 +13,7 @@ import numpy as np
 from .forces import (bridge_radius, capillary_force, decay_length, rupture_distance,
                      size_ratio, viscous_force)
 from .neighbours import PairGeometry, PairTable
+from .errors import ParameterError
 from .params import Liquid
 
 
@@ -52,7 +53,11 @@ class LiquidBridges:
         if self.V_b0 is None:
             n0 = int(touching.sum())
             if n0 == 0:
-                raise ValueError("no pair in contact at wetting: cannot share the liquid content w")
+                raise ParameterError(
+                    f"gamma_s = {self.liquid.gamma_s!r} N/m, w = {self.liquid.w!r}: no pair is in "
+                    "contact at wetting, so the liquid content cannot be shared over bridges (a "
+                    "capillary force this weak does not hold the packing together); give --V-b, "
+                    "or a larger gamma_s")
             self.V_b0 = self.liquid.w * V_solid / n0
         self.wetted = True
         self._form(g, touching)

@@ -15,6 +15,7 @@ import hashlib
 import json
 import math
 import os
+import re
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -114,14 +115,27 @@ class ColumnSpec:
             raise ParameterError(f"width_y = {self.width_y!r} is outside the allowed range [2 d_max, inf)")
 
 
-# the modules a packing's bits depend on: any change to them makes a new cache key
-_SOURCES = ("packing.py", "reference.py", "forces.py", "neighbours.py", "timestep.py", "params.py")
+def packing_sources(here=None):
+    """The wetlib modules on the packing's path: packing.py and every module it imports,
+    transitively (read from their `from .x import` lines, so a new import counts at once)."""
+    here = here or os.path.dirname(os.path.abspath(__file__))
+    seen, todo = set(), ["packing"]
+    while todo:
+        mod = todo.pop()
+        if mod in seen or not os.path.exists(os.path.join(here, mod + ".py")):
+            continue
+        seen.add(mod)
+        with open(os.path.join(here, mod + ".py")) as f:
+            todo += re.findall(r"^\s*from \.(\w+) import", f.read(), flags=re.M)
+    return sorted(m + ".py" for m in seen)
 
 
-def _code_hash():
+def _code_hash(here=None):
+    """Any change to a module on the packing's path makes a new cache key."""
+    here = here or os.path.dirname(os.path.abspath(__file__))
     h = hashlib.sha1()
-    here = os.path.dirname(os.path.abspath(__file__))
-    for name in _SOURCES:
+    for name in packing_sources(here):
+        h.update(name.encode())
         with open(os.path.join(here, name), "rb") as f:
             h.update(f.read())
     return h.hexdigest()

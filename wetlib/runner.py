@@ -139,23 +139,28 @@ class EnergyGuard:
     exponentially past it within a few rows.
     """
 
-    @staticmethod
-    def _check_overlap(row, fr):
+    def _check_overlap(self, row, fr):
         """A centre inside another body (overlap beyond the smaller radius): the simulation has
         broken down, whatever the energies say (a grain is passing through a plate)."""
         p = fr.pairs
         if p is None or "delta" not in p or not len(p["delta"]):
             return
         n = len(fr.pos)
-        r_i = fr.radii[p["i"]]
-        r_j = np.where(p["j"] < n, fr.radii[np.minimum(p["j"], n - 1)], np.inf)
-        depth = -p["delta"] / np.minimum(r_i, r_j)
+        i, j = p["i"], p["j"]
+        r_i = fr.radii[i]
+        jp = np.minimum(j, n - 1)
+        r_j = np.where(j < n, fr.radii[jp], np.inf)
+        # a fixed grain against a wall or another fixed grain exerts nothing on anything mobile
+        moving = ~(fr.fixed[i] & ((j >= n) | fr.fixed[jp]))
+        if not moving.any():
+            return
+        depth = np.where(moving, -p["delta"] / np.minimum(r_i, r_j), -np.inf)
         k = int(np.argmax(depth))
         if depth[k] >= 1.0:
             what = "a wall" if p["j"][k] >= n else f"grain {p['j'][k]}"
-            raise BlowUp(f"grain {p['i'][k]} overlaps {what} by {depth[k]:.2f} x the smaller radius at "
-                         f"step {row['step']:.0f} (t = {row['time']:.4e} s): a centre is inside another "
-                         "body")
+            raise BlowUp(f"grain {p['i'][k]} overlaps {what} by {depth[k]:.3g} x the smaller radius at "
+                         f"step {row['step']:.0f} (t = {row['time']:.4e} s), a centre inside another "
+                         f"body: {self.be.dt_report.diagnosis()}")
 
     def __init__(self, spec: SceneSpec, be, first_row):
         self.factor = spec.params.numerics.blowup_factor

@@ -84,7 +84,8 @@ def unstable(params, R, v, test, backend, t_end):
     from .runner import make_backend
     spec = two_body(params, R, v, test, t_end)
     be = make_backend(spec, backend)
-    pos, vel, _, _ = be.state()
+    fr = be.frame()
+    pos, vel = fr.pos, fr.vel
     m = params.material.rho * 4 / 3 * math.pi * R ** 3
     E0 = 0.5 * m * float(np.sum(vel ** 2))
     n = max(20, int(t_end / params.numerics.dt))
@@ -94,7 +95,8 @@ def unstable(params, R, v, test, backend, t_end):
         while done < n:
             be.advance(chunk)
             done += chunk
-            pos, vel, _, _ = be.state()
+            fr = be.frame()
+            pos, vel = fr.pos, fr.vel
             if not np.isfinite(vel).all():
                 return True
             if 0.5 * m * float(np.sum(vel ** 2)) > GROWTH[test] * E0:
