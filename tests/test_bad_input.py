@@ -155,7 +155,7 @@ def test_bad_study_table_one_line_exit_2(tmp_path, monkeypatch, table, word):
     (root / "studies" / "impact.csv").write_text(table)
     monkeypatch.setattr(study, "ROOT", str(root))
     r = subprocess.run([PY, "-c", "import sys, wetlib.study as s; s.ROOT = sys.argv[1]; "
-                        "sys.exit(s.main(['sync', 'impact', '--quick']))", str(root)],
+                        "sys.exit(s.main(['todo', 'impact', '--quick']))", str(root)],
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1 and word in lines[0], r.stderr

@@ -1,13 +1,14 @@
-"""Parameter sweeps: studies/<name>.csv holds one row a run; the Makefile makes one target a row.
+"""Parameter sweeps: studies/<name>.csv holds one row a run; the Makefile makes one target a
+row that is not done.
 
-    python3 -m wetlib.study sync NAME [--quick]      # write changed row files, print row ids
+    python3 -m wetlib.study status NAME [--quick] [--backend B]   # done, stale (why), missing
+    python3 -m wetlib.study todo NAME [--quick] [--backend B] [--stale]   # the rows to run
     python3 -m wetlib.study run NAME ID [--backend B] [--quick]
     python3 -m wetlib.study figure NAME [--quick]
 
-A row's file (results/studies[_quick]/NAME/rows/ID.json) is rewritten only when its content
-changes, so make re-runs exactly the rows that changed and rebuilds the figures after them.
-Empty cells take the study's defaults; `backend_override` pins a row to one backend (the
-cross-backend rows).
+A row is done when its summary.json records row_hash(row, backend): decided by content, never
+by file times. Empty cells take the study's defaults; `backend_override` pins a row to one
+backend (the cross-backend rows).
 """
 from __future__ import annotations
 
@@ -197,21 +198,6 @@ def status(name, quick, backend, stream=sys.stdout):
     return counts
 
 
-def sync(name, quick):
-    """Write the row files (for `run`); print the row ids. Writes only what changed."""
-    d = os.path.join(out_dir(name, quick), "rows")
-    os.makedirs(d, exist_ok=True)
-    rows = read_rows(name, quick)
-    for rid, row in rows.items():
-        path = os.path.join(d, f"{rid}.json")
-        text = json.dumps(row, indent=1, sort_keys=True)
-        if not os.path.exists(path) or open(path).read() != text:
-            with open(path + ".tmp", "w") as f:
-                f.write(text)
-            os.replace(path + ".tmp", path)
-    print(" ".join(rows))
-
-
 def run(name, rid, backend, quick):
     """Run one row from the table itself (not from a file that make's times could outdate)."""
     from . import MODEL_VERSION, scenes
@@ -228,42 +214,6 @@ def run(name, rid, backend, quick):
     run_scene(spec, be, d, extra_meta={"study": name, "row": rid, "quick": quick},
               extra_summary=stamp)
     plot_run(d)
-
-
-def stamp_legacy(name, quick):
-    """Stamp rows run before content stamps, after checking their params.json against the
-    row: the liquid, the numerics, the grain count, the backend, the row id and the size.
-    A row that does not match stays unstamped (stale)."""
-    from . import MODEL_VERSION
-    from .rundir import write_json
-    for rid, row in read_rows(name, quick).items():
-        d = os.path.join(out_dir(name, quick), rid)
-        try:
-            meta = json.load(open(os.path.join(d, "params.json")))
-            summ = json.load(open(os.path.join(d, "summary.json")))
-        except (OSError, ValueError):
-            continue
-        if "row_hash" in summ:
-            continue
-        p = meta["params"]
-        be = meta["backend"]
-        checks = {
-            "row id": meta.get("row") == rid and meta.get("study") == name,
-            "size": bool(meta.get("quick")) == bool(quick),
-            "backend": row["backend"] in (None, be),
-            "liquid": all(p["liquid"].get(k) == v for k, v in row["liquid"].items()),
-            "numerics": all(p["numerics"].get(k) == v for k, v in row["numerics"].items()),
-            "n": meta["derived"]["n_particles"] == row["scene_kwargs"].get("n"),
-        }
-        bad = [k for k, ok in checks.items() if not ok]
-        if bad:
-            print(f"{name}/{rid}: not stamped, params.json differs in {', '.join(bad)}")
-            continue
-        summ["row_hash"] = row_hash(row, be)
-        summ["row_stamp"] = {"row": row, "backend": be, "model_version": MODEL_VERSION,
-                             "stamped_from": "params.json (run before content stamps)"}
-        write_json(os.path.join(d, "summary.json"), summ)
-        print(f"{name}/{rid}: stamped ({be})")
 
 
 # ------------------------------------------------------------------ figures and tables
@@ -287,15 +237,14 @@ def _smooth(y):
 
 def _table(base, name, runs, extra=None):
     keys = ["peak_sigma_zz", "plateau_sigma_zz", "time_to_failure", "bridges_initial",
-            "bridges_lost", "final_runout", "final_height_over_H0", "peak_E_cx_over_Ep0",
-            "peak_E_cz_over_Ep0", "final_E_k_over_Ep0", "final_n_fragments", "wall_s"]
+            "bridges_lost", "bridges_formed", "bridges_ruptured", "final_runout",
+            "final_height_over_H0", "peak_E_cx_over_Ep0", "peak_E_cz_over_Ep0",
+            "final_E_k_over_Ep0", "final_n_off_bed", "final_n_fragments", "wall_s"]
     rows = []
     for rid, r in runs.items():
         rec = {"id": rid, "backend": r["meta"]["backend"], **r["row"]["liquid"],
                **r["row"]["scene_kwargs"]}
         rec.update({k: r["summary"].get(k) for k in keys if k in r["summary"]})
-        if r["row"]["scene"] == "column":
-            rec["final_n_off_bed"] = r["summary"].get("final_n_off_bed", _final_n_off_bed(base, rid, r))
         rec.update((extra or {}).get(rid, {}))
         rows.append(rec)
     import pandas as pd
@@ -303,20 +252,6 @@ def _table(base, name, runs, extra=None):
     df.to_csv(os.path.join(base, f"{name}_summary.csv.tmp"), index=False)
     os.replace(os.path.join(base, f"{name}_summary.csv.tmp"), os.path.join(base, f"{name}_summary.csv"))
     return df
-
-
-def _final_n_off_bed(base, rid, run):
-    """Grains fallen off the bed's end, from the run's last snapshot (rows run before the
-    timeseries had this column have it there too)."""
-    import numpy as np
-    from .measures import column_shape
-    path = os.path.join(base, rid, "snapshots.npz")
-    if not os.path.exists(path):      # snapshots are not tracked in git: regenerate by re-running
-        return float("nan")
-    snaps = np.load(path)
-    last = max(k for k in snaps.files if k.startswith("pos_"))
-    L0 = run["meta"]["derived"]["scene"]["L0"]
-    return column_shape(snaps[last], snaps["radii"], snaps["fixed"], L0)["n_off_bed"]
 
 
 def _save(fig, path):
@@ -606,7 +541,7 @@ def _cohesion_plot(base, runs_by_quick):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python3 -m wetlib.study", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("cmd", choices=["sync", "todo", "status", "run", "figure", "stamp-legacy"])
+    ap.add_argument("cmd", choices=["todo", "status", "run", "figure"])
     ap.add_argument("name", choices=sorted(STUDIES))
     ap.add_argument("row", nargs="?")
     from . import backends
@@ -615,17 +550,11 @@ def main(argv=None):
     ap.add_argument("--stale", action="store_true", help="todo: re-run stale rows too")
     a = ap.parse_args(argv)
     try:
-        if a.cmd == "sync":
-            sync(a.name, a.quick)
-            return 0
         if a.cmd == "todo":
             print(" ".join(todo(a.name, a.quick, a.backend, a.stale)))
             return 0
         if a.cmd == "status":
             status(a.name, a.quick, a.backend)
-            return 0
-        if a.cmd == "stamp-legacy":
-            stamp_legacy(a.name, a.quick)
             return 0
         if a.cmd == "run":
             if not a.row:
