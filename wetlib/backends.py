@@ -67,9 +67,7 @@ class EngineInfo:
     coulomb: tuple                 # Coulomb rules it applies; the first is its native rule
     clip_normal: tuple             # clip settings it applies
     multirate: bool                # applies numerics.bridge_every > 1
-    energy_budget: bool            # closes the energy budget per row
     available: Callable[[], bool] = field(default=lambda: True)
-    description: str = ""
 
     def load(self):
         return getattr(importlib.import_module(self.module, __package__), self.cls)
@@ -83,12 +81,9 @@ def _yade_available():
 REGISTRY = {
     "reference": EngineInfo("reference", ".reference_backend", "ReferenceBackend",
                             coulomb=("trial", "elastic"), clip_normal=(True, False),
-                            multirate=False, energy_budget=True,
-                            description="NumPy reference DEM (the readable yardstick)"),
+                            multirate=False),
     "yade": EngineInfo("yade", ".yade_backend", "YadeBackend", coulomb=("elastic",),
-                       clip_normal=(True,), multirate=True, energy_budget=False,
-                       available=_yade_available,
-                       description="YADE's C++ contact law, our liquid engine in Python"),
+                       clip_normal=(True,), multirate=True, available=_yade_available),
 }
 
 

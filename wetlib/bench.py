@@ -13,7 +13,7 @@ import subprocess
 import sys
 import time
 
-from .runner import write_json
+from .rundir import write_json
 
 PY = sys.executable
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

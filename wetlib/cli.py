@@ -118,9 +118,9 @@ def build_parser():
     return ap
 
 
-def scene_from_args(args):
+def scene_from_args(args, params=None):
     from . import scenes
-    params = params_from_args(args)
+    params = params or params_from_args(args)
     kw = {name: getattr(args, f"s_{name}") for _, name, *_ in SCENE_FLAGS[args.scene]}
     if args.output_dt is not None:
         kw["output_dt"] = args.output_dt
@@ -132,9 +132,9 @@ def cmd_run(args):
     from .runner import run_scene
     # everything that needs no packing is checked before one is built (minutes at study size)
     rundir.check_out_dir(args.out)
-    backends.check_supported(params_from_args(args), args.backend,
-                             wet=not params_from_args(args).liquid.is_dry)
-    spec = scene_from_args(args)
+    params = params_from_args(args)
+    backends.check_supported(params, args.backend, wet=not params.liquid.is_dry)
+    spec = scene_from_args(args, params)
     summary = run_scene(spec, args.backend, args.out, progress=not args.quiet)
     if not args.no_plot:
         from .plots import plot_run

@@ -13,6 +13,8 @@ import os
 import shutil
 import signal
 
+import numpy as np
+
 from .errors import ParameterError
 
 # what a run directory holds: anything else in it is a user's, and the directory is not ours
@@ -41,8 +43,7 @@ def check_out_dir(out_dir) -> str:
     if not isinstance(out_dir, str) or not out_dir.strip():
         raise ParameterError("--out = '': a directory name is required")
     path = os.path.abspath(out_dir)
-    base = os.path.basename(path)
-    if base in ("", ".", "..") or os.path.normpath(out_dir) in (".", "..", os.sep):
+    if os.path.normpath(out_dir) in (".", "..") or path == os.sep:
         raise ParameterError(f"--out = {out_dir!r}: name a new or a run directory, not '.', '..' or '/'")
     if path.startswith(("/proc/", "/sys/", "/dev/")):
         raise ParameterError(f"--out = {out_dir!r}: not a place for files ({path.split('/')[1]})")
@@ -106,9 +107,12 @@ def make_tmp(path) -> str:
 def commit(tmp, path):
     """Put the finished run in place; the previous run directory is removed only after."""
     if os.path.exists(path):
-        if os.listdir(path) and not is_run_dir(path):     # appeared while we ran
+        if os.listdir(path) and not is_run_dir(path):
+            # someone put files there while we ran: keep both, under a visible name
+            kept = f"{path}.run-{os.getpid()}"
+            os.replace(tmp, kept)
             raise ParameterError(f"--out = {path!r} became a non-run directory during the run; "
-                                 f"the result is kept in {tmp}")
+                                 f"refusing to replace it, the result is in {kept}")
         old = tmp + ".old"
         os.replace(path, old)
         os.replace(tmp, path)
@@ -131,17 +135,17 @@ def terminate_cleanly():
         pass
 
 
+def _jsonable(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(type(x))
+
+
 def write_json(path, data):
     """JSON written under a temporary name, then renamed (never half-written)."""
-    import numpy as np
-
-    def jsonable(x):
-        if isinstance(x, np.generic):
-            return x.item()
-        if isinstance(x, np.ndarray):
-            return x.tolist()
-        raise TypeError(type(x))
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
-        json.dump(data, f, indent=2, sort_keys=True, default=jsonable)
+        json.dump(data, f, indent=2, sort_keys=True, default=_jsonable)
     os.replace(tmp, path)

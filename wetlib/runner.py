@@ -8,7 +8,6 @@ git commit, backend), timeseries.csv, summary.json, snapshots.npz, vtk/ (ParaVie
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import platform
@@ -21,9 +20,10 @@ import numpy as np
 
 from . import __version__, measures
 from .forces import bridge_radius, decay_length, rupture_distance
-from .errors import BlowUp
-from .scenes import SceneSpec
 from . import rundir
+from .errors import BlowUp
+from .rundir import write_json
+from .scenes import SceneSpec
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -69,9 +69,6 @@ def derived_quantities(spec: SceneSpec, be):
         out["lambda_equal_mean_pair"] = float(decay_length(V_b0, float(bridge_radius(R_mean, R_mean)),
                                                            1.0, p.liquid.lambda_c))
     return out
-
-
-from .rundir import write_json  # noqa: E402,F401 - re-exported (bench, studies)
 
 
 class Progress:
@@ -200,7 +197,7 @@ class EnergyGuard:
                          f"{reach:.3g} m) at step {row['step']:.0f} (t = {t:.4e} s): "
                          f"{self.be.dt_report.diagnosis()}")
 
-    def check(self, row, fr, dt_row):
+    def check(self, row, fr):
         self._check_overlap(row, fr)
         self._check_escape(row, fr)
         wall_forces = fr.wall_forces
@@ -227,7 +224,7 @@ def output_grid(spec: SceneSpec):
 def simulate(spec: SceneSpec, be, on_row=None, label=None):
     """Advance the scene row by row: wall ramp, measures, energy guard, progress.
 
-    on_row(r, be) is called after each row (snapshots). Returns (rows, wall seconds of the
+    on_row(r, frame) is called after each row (snapshots). Returns (rows, wall seconds of the
     loop, of which seconds spent stepping). Shared by run_scene and the work-precision study,
     so both time the same work.
     """
@@ -249,9 +246,9 @@ def simulate(spec: SceneSpec, be, on_row=None, label=None):
         stepping += time.perf_counter() - t_a
         fr = be.frame()
         rows.append(frame_measures(spec, fr))
-        guard.check(rows[-1], fr, k_out * dt)
+        guard.check(rows[-1], fr)
         if on_row:
-            on_row(r, be)
+            on_row(r, fr)
         if prog:
             prog.update(be.step_count, be.time)
     return rows, time.perf_counter() - t0, stepping
@@ -282,11 +279,11 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
             focus = min(n_rows, max(1, int(round(spec.focus_time / (k_out * dt)))))
             snap_at.add(focus)
         snaps = {}
-        _snapshot(snaps, 0, be)
+        _snapshot(snaps, 0, be.frame())
 
-        def on_row(r, be):
+        def on_row(r, fr):
             if r in snap_at:
-                _snapshot(snaps, r, be)
+                _snapshot(snaps, r, fr)
         rows, wall, _ = simulate(spec, be, on_row, f"{spec.name}/{backend}" if progress else None)
         _write_csv(os.path.join(tmp, "timeseries.csv"), rows)
         if focus is not None:
@@ -318,8 +315,7 @@ def portable_command(argv):
     return out
 
 
-def _snapshot(snaps, r, be):
-    fr = be.frame()
+def _snapshot(snaps, r, fr):
     pos, vel, radii, fixed = fr.pos, fr.vel, fr.radii, fr.fixed
     snaps[f"pos_{r:05d}"] = pos.copy()
     snaps[f"vel_{r:05d}"] = vel.copy()

@@ -184,7 +184,6 @@ def column(params: Params, n=600, seed=0, aspect=2.0, width_y=5e-3, duration=Non
         _positive("duration", duration)
     col = packing.ColumnSpec(n=n, seed=seed, aspect=aspect, width_y=width_y,
                              rho=params.material.rho, kn=params.material.kn)
-    col.validate()
     precheck_timestep(params, col.d_min, col.d_max)
     pk = packing.column(col)
     H0, L0 = float(pk["H0"]), float(pk["L0"])

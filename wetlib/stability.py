@@ -172,7 +172,7 @@ def stability(out, backends=("reference", "yade")):
                 row[f"note_{be}"] = note
         rows.append(row)
         print(json.dumps(row), flush=True)
-    from .runner import write_json
+    from .rundir import write_json
     write_json(os.path.join(out, "stability.json"), rows)
     cols = ["case", "test", "limiting_term", "predicted_dt"] + \
         [f"{k}_{b}" for b in backends for k in ("observed_dt", "ratio")] + ["check_at_8e-8"] + \

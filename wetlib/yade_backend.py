@@ -400,9 +400,6 @@ class YadeBackend:
             for b in ids:
                 O.bodies[b].state.vel = Vector3(*(f * np.asarray(w.velocity, dtype=float)))
 
-    def energy_budget(self):
-        return None
-
     def n_bridges(self):
         return 0 if self.liquid is None else self.liquid.bridges.n_alive
 
