@@ -78,10 +78,17 @@ def _yade_available():
     return yade_available()
 
 
+def _numba_available():
+    from .fast import available
+    return available()
+
+
 REGISTRY = {
     "reference": EngineInfo("reference", ".reference_backend", "ReferenceBackend",
                             coulomb=("trial", "elastic"), clip_normal=(True, False),
                             multirate=False),
+    "fast": EngineInfo("fast", ".fast_backend", "FastBackend", coulomb=("trial", "elastic"),
+                       clip_normal=(True, False), multirate=False, available=_numba_available),
     "yade": EngineInfo("yade", ".yade_backend", "YadeBackend", coulomb=("elastic",),
                        clip_normal=(True,), multirate=True, available=_yade_available),
 }

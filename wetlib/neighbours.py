@@ -92,27 +92,11 @@ class VerletList:
     def build(self, pos, walls: Walls):
         n = len(pos)
         cut = self.reach + self.skin
-        rmax = self.radii.max() if n else 0.0
         if n >= 2:
-            p = pos.copy()
-            if self.period_y:
-                lo = p.min(axis=0)
-                span = p.max(axis=0) - lo
-                big = span + 4.0 * (2 * rmax + cut) + 1.0
-                p -= lo
-                p[:, 1] = np.mod(p[:, 1], self.period_y)
-                box = np.array([big[0], self.period_y, big[2]])
-                tree = cKDTree(p, boxsize=box)
-            else:
-                tree = cKDTree(p)
-            ij = tree.query_pairs(2 * rmax + cut, output_type="ndarray")
-            i, j = ij[:, 0].astype(np.int64), ij[:, 1].astype(np.int64)
-            d = minimum_image(pos[j] - pos[i], self.period_y)
-            dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-            keep = dist < self.radii[i] + self.radii[j] + cut
+            i, j = self.sphere_pairs(pos, cut)
             if self.pair_filter is not None:
-                keep &= self.pair_filter(i, j)
-            i, j = i[keep], j[keep]
+                keep = self.pair_filter(i, j)
+                i, j = i[keep], j[keep]
         else:
             i = j = np.zeros(0, dtype=np.int64)
         wi, wj = [], []
@@ -131,6 +115,27 @@ class VerletList:
         self.ref_walls = walls.points.copy()
         self.n_builds += 1
         return self.i, self.j
+
+    def sphere_pairs(self, pos, cut):
+        """Sphere pairs (i < j) with |x_j - x_i| < R_i + R_j + cut (a k-d tree)."""
+        rmax = self.radii.max()
+        p = pos.copy()
+        if self.period_y:
+            lo = p.min(axis=0)
+            span = p.max(axis=0) - lo
+            big = span + 4.0 * (2 * rmax + cut) + 1.0
+            p -= lo
+            p[:, 1] = np.mod(p[:, 1], self.period_y)
+            box = np.array([big[0], self.period_y, big[2]])
+            tree = cKDTree(p, boxsize=box)
+        else:
+            tree = cKDTree(p)
+        ij = tree.query_pairs(2 * rmax + cut, output_type="ndarray")
+        i, j = ij[:, 0].astype(np.int64), ij[:, 1].astype(np.int64)
+        d = minimum_image(pos[j] - pos[i], self.period_y)
+        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+        keep = dist < self.radii[i] + self.radii[j] + cut
+        return i[keep], j[keep]
 
     def keys(self, n, n_walls):
         return self.i * (n + n_walls) + self.j

@@ -24,6 +24,7 @@ from .errors import BlowUp  # noqa: F401 - re-exported
 
 
 class ReferenceEngine:
+    neighbour_list = VerletList     # the fast engine swaps in its compiled cell list
     def __init__(self, pos, radii, params: Params, walls: Walls = None, fixed=None,
                  gravity=(0.0, 0.0, -9.81), period_y=None, vel=None, z_ref=0.0,
                  track_energy=True):
@@ -61,7 +62,7 @@ class ReferenceEngine:
         if self.bridges is not None and self.bridges.V_b0 is not None:
             reach = self.bridges.d_rupt_max()
         fixed_ = self.fixed
-        self.verlet = VerletList(self.radii, reach, num.skin_rel * self.d_mean, period_y,
+        self.verlet = self.neighbour_list(self.radii, reach, num.skin_rel * self.d_mean, period_y,
                                  pair_filter=lambda i, j: ~(fixed_[i] & fixed_[np.minimum(j, n - 1)] & (j < n)))
         self.contacts = PairTable(u=(0.0, (3,)), n_prev=(0.0, (3,)))
         self.energy = dict(D_normal=0.0, D_tangential=0.0, D_lubrication=0.0,

@@ -10,10 +10,11 @@ from .scenes import SceneSpec
 
 class ReferenceBackend:
     name = "reference"
+    engine_cls = ReferenceEngine
 
     def __init__(self, spec: SceneSpec):
         self.spec = spec
-        self.engine = ReferenceEngine(spec.pos, spec.radii, spec.params, walls=walls_of(spec),
+        self.engine = self.engine_cls(spec.pos, spec.radii, spec.params, walls=walls_of(spec),
                                       fixed=spec.fixed, gravity=spec.gravity,
                                       period_y=spec.period_y, vel=spec.vel, z_ref=spec.z_ref)
         self.dt_report = self.engine.dt_report

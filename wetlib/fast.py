@@ -1,0 +1,180 @@
+"""The `fast` engine: the reference engine's model, stepped by compiled kernels (numba).
+
+Set-up, wetting and the measures at output rows (energies, pair forces) are the reference
+engine's own code, inherited; what runs every step is compiled (`fast_kernels.py`): the
+neighbour cells, the whole force law and the leapfrog. So the two engines share every
+decision but the arithmetic of the step, and a test holds them equal to round-off.
+
+Threads: `set_threads(n)`. The result is bitwise the same for every thread count (see the
+two-pass scheme in fast_kernels.py); a test checks it.
+"""
+from __future__ import annotations
+
+import math
+import types
+
+import numpy as np
+
+from . import fast_kernels as K
+from .neighbours import VerletList
+from .reference import ReferenceEngine
+
+
+def set_threads(n):
+    """Threads for the compiled loops (1 .. the cores numba sees)."""
+    import numba
+    from .errors import ParameterError
+    top = numba.config.NUMBA_NUM_THREADS
+    if not isinstance(n, int) or not 1 <= n <= top:
+        raise ParameterError(f"threads = {n!r} is outside the allowed range [1, {top}]")
+    numba.set_num_threads(n)
+
+
+def get_threads():
+    import numba
+    return numba.get_num_threads()
+
+
+class CellList(VerletList):
+    """The reference's Verlet list, with its sphere pairs from a compiled cell list (O(N))."""
+
+    def sphere_pairs(self, pos, cut):
+        return K.sphere_pairs(np.ascontiguousarray(pos), self.radii, float(cut),
+                              float(self.period_y or 0.0))
+
+
+class FastEngine(ReferenceEngine):
+    neighbour_list = CellList
+    chunk = 1 << 30        # steps per compiled call (a rebuild ends a call early)
+
+    def __init__(self, *args, **kw):
+        self._formed_total = self._ruptured_total = 0
+        super().__init__(*args, **kw)
+        self.acc = np.zeros(6)
+
+    # -------------------------------------------------------------- pair arrays
+    def _rebuild(self):
+        self._collect_counts()
+        super()._rebuild()
+        v = self.verlet
+        n, npair = self.n, len(v.i)
+        self.ip = np.searchsorted(v.i, np.arange(n + 1)).astype(np.int64)
+        sphere = v.j < n
+        jorder = np.nonzero(sphere)[0]
+        jorder = jorder[np.argsort(v.j[jorder], kind="stable")]
+        self.jorder = jorder.astype(np.int64)
+        self.jp = np.searchsorted(v.j[jorder], np.arange(n + 1)).astype(np.int64)
+        self.wall_pairs = np.nonzero(~sphere)[0].astype(np.int64)
+        self.fj = np.zeros((npair, 3))
+        self.ti = np.zeros((npair, 3))
+        self.tj = np.zeros((npair, 3))
+        self.cflag = np.zeros(npair, dtype=np.bool_)
+        self.rec = np.zeros((npair, 14))
+        self.esc = np.zeros((npair, 20))
+        self.eterm = np.zeros((npair, 5))
+        self.formed = np.zeros(npair, dtype=np.int64)
+        self.ruptured = np.zeros(npair, dtype=np.int64)
+
+    def _collect_counts(self):
+        """Bridge events counted per pair in the kernel, summed before the pairs change."""
+        if getattr(self, "formed", None) is not None and self.bridges is not None:
+            self.bridges.n_formed += int(self.formed.sum())
+            self.bridges.n_ruptured += int(self.ruptured.sum())
+            self.formed[:] = 0
+            self.ruptured[:] = 0
+
+    def _bridge_arrays(self):
+        if self.bridges is None:
+            z = np.zeros(len(self.verlet.i))
+            return z.astype(np.bool_), z, z, z
+        t = self.bridges.table
+        return t["alive"], t["R"], t["lam"], t["d_rupt"]
+
+    def _prm(self):
+        mat, liq, num = self.p.material, self.p.liquid, self.p.numerics
+        b = self.bridges
+        V_b0 = b.V_b0 if b is not None and b.V_b0 is not None else 0.0
+        d_rupt0 = b.d_rupt_max() if b is not None and b.V_b0 is not None else -np.inf
+        prm = np.array([self.dt, mat.kn, mat.kt, mat.gamma_n, mat.gamma_t, mat.mu,
+                        liq.xi, liq.eta, self.delta0, V_b0, liq.lambda_c, d_rupt0,
+                        float(self.period_y or 0.0), 0.5 * self.verlet.skin])
+        flg = np.array([num.clip_normal, num.coulomb == "elastic", b is not None,
+                        b is not None and b.wetted, liq.wet_walls, self.track_energy,
+                        self.external_force is not None], dtype=np.int64)
+        return prm, flg
+
+    # ------------------------------------------------------------------- steps
+    def step(self):
+        self.run(1)
+
+    def _advance(self, n_steps):
+        """n_steps compiled steps, rebuilding the neighbour list whenever it must."""
+        left = int(n_steps)
+        ext = (np.zeros((0, 3)) if self.external_force is None
+               else np.ascontiguousarray(np.broadcast_to(self.external_force, (self.n, 3)), float))
+        while left > 0:
+            if self.verlet.needs_rebuild(self.pos, self.walls):
+                self._rebuild()
+            prm, flg = self._prm()
+            alive, Rb, lam, d_rupt = self._bridge_arrays()
+            c = self.contacts
+            w = self.walls
+            done = K.run_steps(
+                min(left, self.chunk), self.verlet.i, self.verlet.j, self.ip, self.jp,
+                self.jorder, self.wall_pairs, self.pos, self.vel, self.angvel, self.radii,
+                self.inv_m, self.inv_I, self.g_mobile, ext, w.points, w.normals, w.velocities,
+                self.verlet.ref_pos, self.verlet.ref_walls, c["u"], c["n_prev"], alive, Rb,
+                lam, d_rupt, self.formed, self.ruptured, self.fj, self.ti, self.tj, self.cflag,
+                self.rec, self.esc, self.eterm, self.wall_force, self.acc, prm, flg)
+            self.step_count += done
+            self.time += done * self.dt
+            left -= done
+            if done == 0:        # cannot happen: the first step of a call is never refused
+                raise RuntimeError("fast engine: a compiled call made no step")
+        self._collect_counts()
+        self._sync_energy()
+        self._sync_last()
+
+    def run(self, n_steps, every=None, callback=None):
+        n_steps = int(n_steps)
+        if self.body_force is None and not callback:
+            self._advance(n_steps)
+        else:
+            # a Python-side force (packing preparation) or callback: step by step
+            base = self.external_force
+            for s in range(n_steps):
+                if self.body_force is not None:
+                    f = self.body_force(self)
+                    self.external_force = f if base is None else base + f
+                self._advance(1)
+                self.external_force = base
+                if every and self.step_count % every == 0:
+                    self.check_finite()
+                    if callback is not None:
+                        callback(self)
+        self.check_finite()
+
+    def _sync_energy(self):
+        e = self.energy
+        e["D_normal"], e["D_tangential"] = float(self.acc[K.A_DN]), float(self.acc[K.A_DT])
+        e["D_lubrication"], e["W_capillary"] = float(self.acc[K.A_DL]), float(self.acc[K.A_WC])
+        e["W_walls"] = float(self.acc[K.A_WW])
+        self._E_t_spring = float(self.acc[K.A_ET])
+
+    def _sync_last(self):
+        """The last step's pair geometry and forces, in the reference's `last` layout."""
+        v, r = self.verlet, self.rec
+        c = np.nonzero(self.cflag)[0]
+        g = types.SimpleNamespace(i=v.i, j=v.j, delta=r[:, 0].copy(), n=r[:, 1:4].copy(),
+                                  branch=r[:, 4:7].copy(), vn=r[:, 7].copy())
+        wet = self.bridges is not None
+        self.last = dict(g=g, c=c, fn=r[:, 11].copy(), ft=r[c, 8:11].copy(),
+                         fc=r[:, 12].copy() if wet else None, fv=r[:, 13].copy() if wet else None)
+
+
+def available():
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True

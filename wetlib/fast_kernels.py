@@ -1,0 +1,454 @@
+"""Compiled (numba) kernels of the `fast` engine: neighbour cells and the whole step of SPEC.
+
+The step is two passes, so that any thread count gives bitwise the same result:
+1. a parallel loop over pairs computes each pair's force and torques into pair arrays
+   (no two threads write the same memory);
+2. a parallel loop over particles sums its pairs in one fixed order (its pairs as i in key
+   order, then its pairs as j in key order: the order of the reference's `np.bincount`),
+   then integrates as YADE's NewtonIntegrator (leapfrog, damping 0).
+Sums over all pairs (wall forces, energy budget, bridge counts) are serial loops in pair order.
+
+The arithmetic of each term is written in the order of `forces.py` (the NumPy definition),
+so that the two agree to round-off; `tests/test_fast_engine.py` holds them pointwise equal
+over the whole law.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+# slots of the scalar parameter vector `prm` (built by fast.FastEngine._prm)
+(P_DT, P_KN, P_KT, P_GN, P_GT, P_MU, P_XI, P_ETA, P_DELTA0, P_VB0, P_LAMC, P_DRUPT0,
+ P_PERIOD, P_HALF_SKIN) = range(14)
+# slots of the integer flag vector `flg`
+F_CLIP, F_ELASTIC, F_WET, F_WETTED, F_WET_WALLS, F_ENERGY, F_HAS_EXT = range(7)
+# slots of the energy accumulator `acc`
+A_DN, A_DT, A_DL, A_WC, A_WW, A_ET = range(6)
+
+
+# ----------------------------------------------------------------------------- force law
+@njit(cache=True, inline="always")
+def normal_contact_force(delta, vn, kn, gamma_n, clip):
+    """forces.normal_contact_force for one pair (repulsive positive)."""
+    if delta > 0.0:
+        return 0.0
+    f = -kn * delta - gamma_n * vn
+    if clip and f < 0.0:
+        return 0.0
+    return f
+
+
+@njit(cache=True, inline="always")
+def capillary_force(delta, R, xi, lam, d_rupt):
+    """forces.capillary_force for one live bridge (negative: attractive)."""
+    if delta > d_rupt:
+        return 0.0
+    return -xi * R * math.exp(-max(delta, 0.0) / lam)
+
+
+@njit(cache=True, inline="always")
+def viscous_force(delta, vn, R, eta, delta0):
+    """forces.viscous_force for one live bridge (repulsive positive)."""
+    return -(1.5 * math.pi * eta * R ** 2 / (max(delta, 0.0) + delta0)) * vn
+
+
+@njit(cache=True, inline="always")
+def bridge_constants(Ri, Rj, is_wall, V_b, lambda_c):
+    """(R, lambda) of a new bridge: forces.bridge_radius, size_ratio, decay_length."""
+    if is_wall:
+        R, r = Ri, 1.0
+    else:
+        R = math.sqrt(Ri * Rj)
+        r = max(Ri / Rj, Rj / Ri)
+    return R, lambda_c * r ** -0.5 * math.sqrt(V_b / R)
+
+
+@njit(cache=True, inline="always")
+def tangential_force(u0, u1, u2, v0, v1, v2, fn, kt, gamma_t, mu, dt, elastic):
+    """forces.tangential_force for one contact; u already rotated. Returns (ft, u) as 6 floats."""
+    u0 = u0 + v0 * dt
+    u1 = u1 + v1 * dt
+    u2 = u2 + v2 * dt
+    f0, f1, f2 = -kt * u0, -kt * u1, -kt * u2
+    cap = mu * max(fn, 0.0)
+    if elastic:
+        mag = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+        if mag > cap:
+            s = cap / mag if mag > 0 else 1.0
+            return f0 * s, f1 * s, f2 * s, u0 * s, u1 * s, u2 * s
+        return f0 - gamma_t * v0, f1 - gamma_t * v1, f2 - gamma_t * v2, u0, u1, u2
+    f0, f1, f2 = f0 - gamma_t * v0, f1 - gamma_t * v1, f2 - gamma_t * v2
+    mag = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+    if mag > cap:
+        s = cap / mag if mag > 0 else 1.0
+        f0, f1, f2 = f0 * s, f1 * s, f2 * s
+        if kt > 0:
+            return f0, f1, f2, -f0 / kt, -f1 / kt, -f2 / kt
+    return f0, f1, f2, u0, u1, u2
+
+
+@njit(cache=True, inline="always")
+def rotate_spring(u0, u1, u2, a0, a1, a2, n0, n1, n2, spin):
+    """forces.rotate_spring for one contact: old normal a, new normal n, spin = dt/2 n.(w_i+w_j)."""
+    # u - u x (a x n)
+    c0, c1, c2 = a1 * n2 - a2 * n1, a2 * n0 - a0 * n2, a0 * n1 - a1 * n0
+    u0, u1, u2 = u0 - (u1 * c2 - u2 * c1), u1 - (u2 * c0 - u0 * c2), u2 - (u0 * c1 - u1 * c0)
+    # u - u x (spin n)
+    s0, s1, s2 = spin * n0, spin * n1, spin * n2
+    u0, u1, u2 = u0 - (u1 * s2 - u2 * s1), u1 - (u2 * s0 - u0 * s2), u2 - (u0 * s1 - u1 * s0)
+    d = u0 * n0 + u1 * n1 + u2 * n2
+    return u0 - d * n0, u1 - d * n1, u2 - d * n2
+
+
+# ------------------------------------------------------------------------ neighbour cells
+@njit(cache=True)
+def sphere_pairs(pos, radii, cut, period_y):
+    """Sphere pairs (i < j) with |x_j - x_i| < R_i + R_j + cut (minimum image along y when
+    period_y > 0), sorted by (i, j); a cell list, O(N)."""
+    n = pos.shape[0]
+    rmax = 0.0
+    for p in range(n):
+        rmax = max(rmax, radii[p])
+    cs = 2.0 * rmax + cut
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for k in range(3):
+        lo[k] = pos[0, k]
+        hi[k] = pos[0, k]
+    for p in range(n):
+        for k in range(3):
+            lo[k] = min(lo[k], pos[p, k])
+            hi[k] = max(hi[k], pos[p, k])
+    if period_y > 0:
+        lo[1] = 0.0
+        hi[1] = period_y
+    # at most ~2 cells per grain: a grain that flew far away must not make a huge grid
+    size = np.empty(3)
+    ncell = np.empty(3, dtype=np.int64)
+    while True:
+        for k in range(3):
+            ncell[k] = max(1, int((hi[k] - lo[k]) / cs))
+            size[k] = max((hi[k] - lo[k]) / ncell[k], cs)
+        if period_y > 0:
+            size[1] = period_y / ncell[1]
+        if ncell[0] * ncell[1] * ncell[2] <= 2 * n + 27:
+            break
+        cs *= 1.25
+    nx, ny, nz = ncell[0], ncell[1], ncell[2]
+    cell = np.empty(n, dtype=np.int64)
+    cidx = np.empty((n, 3), dtype=np.int64)
+    for p in range(n):
+        for k in range(3):
+            x = pos[p, k]
+            if k == 1 and period_y > 0:
+                x = x - period_y * math.floor(x / period_y)
+            c = int((x - lo[k]) / size[k])
+            cidx[p, k] = min(max(c, 0), ncell[k] - 1)
+        cell[p] = (cidx[p, 0] * ny + cidx[p, 1]) * nz + cidx[p, 2]
+    order = np.argsort(cell, kind="mergesort")
+    start = np.zeros(nx * ny * nz + 1, dtype=np.int64)
+    for p in range(n):
+        start[cell[p] + 1] += 1
+    for c in range(nx * ny * nz):
+        start[c + 1] += start[c]
+    count = np.zeros(n, dtype=np.int64)
+    for sweep in range(2):          # 0: count each row, 1: fill it
+        if sweep == 1:
+            ptr = np.zeros(n + 1, dtype=np.int64)
+            for p in range(n):
+                ptr[p + 1] = ptr[p] + count[p]
+            js = np.empty(ptr[n], dtype=np.int64)
+        for i in range(n):
+            m = 0
+            for ox in range(-1, 2):
+                cx = cidx[i, 0] + ox
+                if cx < 0 or cx >= nx:
+                    continue
+                for oy in range(-1, 2):
+                    cy = cidx[i, 1] + oy
+                    if period_y > 0:
+                        if ny < 3 and oy != 0 and (ny == 1 or oy == 1):
+                            continue        # the same cell row again: visit each once
+                        cy = cy % ny
+                    elif cy < 0 or cy >= ny:
+                        continue
+                    for oz in range(-1, 2):
+                        cz = cidx[i, 2] + oz
+                        if cz < 0 or cz >= nz:
+                            continue
+                        c = (cx * ny + cy) * nz + cz
+                        for q in range(start[c], start[c + 1]):
+                            j = order[q]
+                            if j <= i:
+                                continue
+                            d0 = pos[j, 0] - pos[i, 0]
+                            d1 = pos[j, 1] - pos[i, 1]
+                            d2 = pos[j, 2] - pos[i, 2]
+                            if period_y > 0:
+                                d1 -= period_y * np.rint(d1 / period_y)
+                            r = radii[i] + radii[j] + cut
+                            if d0 * d0 + d1 * d1 + d2 * d2 < r * r:
+                                if sweep == 1:
+                                    js[ptr[i] + m] = j
+                                m += 1
+            if sweep == 0:
+                count[i] = m
+            else:
+                js[ptr[i]:ptr[i] + m] = np.sort(js[ptr[i]:ptr[i] + m])
+    ii = np.empty(ptr[n], dtype=np.int64)
+    for p in range(n):
+        ii[ptr[p]:ptr[p + 1]] = p
+    return ii, js
+
+
+# ---------------------------------------------------------------------------------- step
+@njit(cache=True, inline="always")
+def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, Rb, lam,
+          d_rupt, formed, ruptured, fj, ti, tj, rec, esc, prm, flg, n):
+    """Forces of pair k (on j; i gets the opposite), written into pair arrays only."""
+    dt, kn, kt = prm[P_DT], prm[P_KN], prm[P_KT]
+    i, j = I[k], J[k]
+    wall = j >= n
+    Ri = radii[i]
+    if wall:
+        w = j - n
+        n0, n1, n2 = -wnrm[w, 0], -wnrm[w, 1], -wnrm[w, 2]
+        delta = ((pos[i, 0] - wpts[w, 0]) * wnrm[w, 0] + (pos[i, 1] - wpts[w, 1]) * wnrm[w, 1]
+                 + (pos[i, 2] - wpts[w, 2]) * wnrm[w, 2]) - Ri
+        Rj = np.inf
+        vj0, vj1, vj2 = wvel[w, 0], wvel[w, 1], wvel[w, 2]
+        wj0 = wj1 = wj2 = 0.0
+        b0, b1, b2 = (Ri + delta) * n0, (Ri + delta) * n1, (Ri + delta) * n2
+    else:
+        d0 = pos[j, 0] - pos[i, 0]
+        d1 = pos[j, 1] - pos[i, 1]
+        d2 = pos[j, 2] - pos[i, 2]
+        if prm[P_PERIOD] > 0:
+            d1 -= prm[P_PERIOD] * np.rint(d1 / prm[P_PERIOD])
+        dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        s = dist if dist > 0 else 1.0
+        n0, n1, n2 = d0 / s, d1 / s, d2 / s
+        Rj = radii[j]
+        delta = dist - Ri - Rj
+        vj0, vj1, vj2 = vel[j, 0], vel[j, 1], vel[j, 2]
+        wj0, wj1, wj2 = angvel[j, 0], angvel[j, 1], angvel[j, 2]
+        b0, b1, b2 = d0, d1, d2
+    r0, r1, r2 = vj0 - vel[i, 0], vj1 - vel[i, 1], vj2 - vel[i, 2]
+    vn = r0 * n0 + r1 * n1 + r2 * n2
+    F = 0.0
+    fn = 0.0
+    ft0 = ft1 = ft2 = 0.0
+    contact = delta <= 0.0
+    if contact:
+        fn = normal_contact_force(delta, vn, kn, prm[P_GN], flg[F_CLIP] != 0)
+        # contact points as YADE's ScGeom: mid-overlap, or on the plane for a wall
+        a = Ri + (delta if wall else 0.5 * delta)
+        ci0, ci1, ci2 = a * n0, a * n1, a * n2
+        if wall:
+            cj0 = cj1 = cj2 = 0.0
+        else:
+            cj0, cj1, cj2 = ci0 - b0, ci1 - b1, ci2 - b2
+        wi0, wi1, wi2 = angvel[i, 0], angvel[i, 1], angvel[i, 2]
+        v0 = (vj0 + (wj1 * cj2 - wj2 * cj1)) - vel[i, 0] - (wi1 * ci2 - wi2 * ci1)
+        v1 = (vj1 + (wj2 * cj0 - wj0 * cj2)) - vel[i, 1] - (wi2 * ci0 - wi0 * ci2)
+        v2 = (vj2 + (wj0 * cj1 - wj1 * cj0)) - vel[i, 2] - (wi0 * ci1 - wi1 * ci0)
+        vv = v0 * n0 + v1 * n1 + v2 * n2
+        v0, v1, v2 = v0 - vv * n0, v1 - vv * n1, v2 - vv * n2
+        spin = 0.5 * dt * (n0 * (wi0 + wj0) + n1 * (wi1 + wj1) + n2 * (wi2 + wj2))
+        u0, u1, u2 = rotate_spring(u[k, 0], u[k, 1], u[k, 2], n_prev[k, 0], n_prev[k, 1],
+                                   n_prev[k, 2], n0, n1, n2, spin)
+        ft0, ft1, ft2, u0, u1, u2 = tangential_force(u0, u1, u2, v0, v1, v2, fn, kt, prm[P_GT],
+                                                     prm[P_MU], dt, flg[F_ELASTIC] != 0)
+        u[k, 0], u[k, 1], u[k, 2] = u0, u1, u2
+        n_prev[k, 0], n_prev[k, 1], n_prev[k, 2] = n0, n1, n2
+        # torques: c_i x (-f_t) on i, c_j x f_t on j
+        ti[k, 0] = ci1 * -ft2 - ci2 * -ft1
+        ti[k, 1] = ci2 * -ft0 - ci0 * -ft2
+        ti[k, 2] = ci0 * -ft1 - ci1 * -ft0
+        tj[k, 0] = cj1 * ft2 - cj2 * ft1
+        tj[k, 1] = cj2 * ft0 - cj0 * ft2
+        tj[k, 2] = cj0 * ft1 - cj1 * ft0
+        if flg[F_ENERGY]:
+            esc[k, 0] = fn - kn * -delta     # the dashpot's part
+            esc[k, 1], esc[k, 2], esc[k, 3] = v0, v1, v2
+            esc[k, 4], esc[k, 5], esc[k, 6] = ci0, ci1, ci2
+            esc[k, 7], esc[k, 8], esc[k, 9] = cj0, cj1, cj2
+            esc[k, 10] = 0.5 * kt * (u0 * u0 + u1 * u1 + u2 * u2)
+    else:
+        u[k, 0] = u[k, 1] = u[k, 2] = 0.0
+        if flg[F_ENERGY]:
+            esc[k, 0] = 0.0
+            esc[k, 10] = 0.0
+    F = fn
+    fc = fv = 0.0
+    if flg[F_WET]:
+        # bridge life cycle: rupture, then formation (bridges.LiquidBridges.update)
+        if alive[k] and delta > d_rupt[k]:
+            alive[k] = False
+            ruptured[k] += 1
+        if (flg[F_WETTED] and not alive[k] and delta <= 0.0
+                and (flg[F_WET_WALLS] or not wall)):
+            alive[k] = True
+            Rb[k], lam[k] = bridge_constants(Ri, Rj, wall, prm[P_VB0], prm[P_LAMC])
+            d_rupt[k] = prm[P_DRUPT0]
+            formed[k] += 1
+        if alive[k]:
+            if prm[P_XI] > 0:
+                fc = capillary_force(delta, Rb[k], prm[P_XI], lam[k], d_rupt[k])
+            if prm[P_ETA] > 0:
+                fv = viscous_force(delta, vn, Rb[k], prm[P_ETA], prm[P_DELTA0])
+        F = fn + fc + fv
+    fj[k, 0] = F * n0 + ft0
+    fj[k, 1] = F * n1 + ft1
+    fj[k, 2] = F * n2 + ft2
+    if flg[F_ENERGY]:
+        esc[k, 11], esc[k, 12], esc[k, 13] = ft0, ft1, ft2
+        esc[k, 14], esc[k, 15], esc[k, 16] = n0, n1, n2
+        esc[k, 17], esc[k, 18], esc[k, 19] = fc, fv, vn
+    if rec.shape[0] > 0:
+        rec[k, 0], rec[k, 1], rec[k, 2], rec[k, 3] = delta, n0, n1, n2
+        rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7] = b0, b1, b2, vn
+        rec[k, 8], rec[k, 9], rec[k, 10] = ft0, ft1, ft2
+        rec[k, 11], rec[k, 12], rec[k, 13] = fn, fc, fv
+    return contact
+
+
+@njit(cache=True, inline="always")
+def _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, dt, n, out):
+    """Work and dissipation of pair k over the step (reference._account), from the mean of
+    the relative velocities before and after the velocity update."""
+    i, j = I[k], J[k]
+    wall = j >= n
+    if wall:
+        w = j - n
+        vj0, vj1, vj2 = wvel[w, 0], wvel[w, 1], wvel[w, 2]
+        wj0 = wj1 = wj2 = 0.0
+    else:
+        vj0, vj1, vj2 = vel[j, 0], vel[j, 1], vel[j, 2]
+        wj0, wj1, wj2 = angvel[j, 0], angvel[j, 1], angvel[j, 2]
+    n0, n1, n2 = esc[k, 14], esc[k, 15], esc[k, 16]
+    vn_new = (vj0 - vel[i, 0]) * n0 + (vj1 - vel[i, 1]) * n1 + (vj2 - vel[i, 2]) * n2
+    vn = 0.5 * (esc[k, 19] + vn_new)
+    out[A_DN] = -dt * esc[k, 0] * vn
+    out[A_WC] = dt * esc[k, 17] * vn
+    out[A_DL] = -dt * esc[k, 18] * vn
+    out[A_DT] = 0.0
+    f0, f1, f2 = esc[k, 11], esc[k, 12], esc[k, 13]
+    if f0 != 0.0 or f1 != 0.0 or f2 != 0.0:
+        ci0, ci1, ci2 = esc[k, 4], esc[k, 5], esc[k, 6]
+        cj0, cj1, cj2 = esc[k, 7], esc[k, 8], esc[k, 9]
+        wi0, wi1, wi2 = angvel[i, 0], angvel[i, 1], angvel[i, 2]
+        v0 = (vj0 - vel[i, 0]) + (wj1 * cj2 - wj2 * cj1) - (wi1 * ci2 - wi2 * ci1)
+        v1 = (vj1 - vel[i, 1]) + (wj2 * cj0 - wj0 * cj2) - (wi2 * ci0 - wi0 * ci2)
+        v2 = (vj2 - vel[i, 2]) + (wj0 * cj1 - wj1 * cj0) - (wi0 * ci1 - wi1 * ci0)
+        vv = v0 * n0 + v1 * n1 + v2 * n2
+        v0, v1, v2 = v0 - vv * n0, v1 - vv * n1, v2 - vv * n2
+        out[A_DT] = -dt * (f0 * 0.5 * (esc[k, 1] + v0) + f1 * 0.5 * (esc[k, 2] + v1)
+                           + f2 * 0.5 * (esc[k, 3] + v2))
+    out[A_WW] = 0.0
+    if wall:
+        out[A_WW] = -dt * (fj[k, 0] * vj0 + fj[k, 1] * vj1 + fj[k, 2] * vj2)
+
+
+@njit(cache=True, parallel=True)
+def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii, inv_m, inv_I,
+              g_mobile, ext, wpts, wnrm, wvel, ref_pos, ref_wpts, u, n_prev, alive, Rb, lam,
+              d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, eterm, wall_force, acc, prm, flg):
+    """Advance up to n_steps; return the steps done (fewer when the neighbour list must be
+    rebuilt: something moved more than half the skin since the last build).
+
+    rec (pairs x 14, or 0 rows) receives the last step's pair geometry and forces.
+    """
+    n = pos.shape[0]
+    npair = I.shape[0]
+    nw = wpts.shape[0]
+    dt = prm[P_DT]
+    done = 0
+    disp2 = np.zeros(n)
+    for step in range(n_steps):
+        # rebuild check: max particle displacement + max wall displacement > skin / 2
+        m2 = 0.0
+        for p in range(n):
+            m2 = max(m2, disp2[p])
+        mw2 = 0.0
+        for w in range(nw):
+            dw0 = wpts[w, 0] - ref_wpts[w, 0]
+            dw1 = wpts[w, 1] - ref_wpts[w, 1]
+            dw2 = wpts[w, 2] - ref_wpts[w, 2]
+            mw2 = max(mw2, dw0 * dw0 + dw1 * dw1 + dw2 * dw2)
+        if math.sqrt(m2) + math.sqrt(mw2) > prm[P_HALF_SKIN]:
+            break
+        record = rec if step == n_steps - 1 else rec[:0]
+        for k in prange(npair):
+            cflag[k] = _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev,
+                             alive, Rb, lam, d_rupt, formed, ruptured, fj, ti, tj, record, esc,
+                             prm, flg, n)
+        for w in range(nw):
+            wall_force[w, 0] = wall_force[w, 1] = wall_force[w, 2] = 0.0
+        for q in range(wall_pairs.shape[0]):
+            k = wall_pairs[q]
+            w = J[k] - n
+            wall_force[w, 0] += fj[k, 0]
+            wall_force[w, 1] += fj[k, 1]
+            wall_force[w, 2] += fj[k, 2]
+        for p in prange(n):
+            f0 = f1 = f2 = 0.0
+            t0 = t1 = t2 = 0.0
+            for k in range(ip[p], ip[p + 1]):
+                f0 += -fj[k, 0]
+                f1 += -fj[k, 1]
+                f2 += -fj[k, 2]
+            for q in range(jp[p], jp[p + 1]):
+                k = jorder[q]
+                f0 += fj[k, 0]
+                f1 += fj[k, 1]
+                f2 += fj[k, 2]
+            if inv_I[p] != 0.0:
+                for k in range(ip[p], ip[p + 1]):
+                    if cflag[k]:
+                        t0 += ti[k, 0]
+                        t1 += ti[k, 1]
+                        t2 += ti[k, 2]
+                for q in range(jp[p], jp[p + 1]):
+                    k = jorder[q]
+                    if cflag[k]:
+                        t0 += tj[k, 0]
+                        t1 += tj[k, 1]
+                        t2 += tj[k, 2]
+            if flg[F_HAS_EXT]:
+                f0 += ext[p, 0]
+                f1 += ext[p, 1]
+                f2 += ext[p, 2]
+            vel[p, 0] += (f0 * inv_m[p] + g_mobile[p, 0]) * dt
+            vel[p, 1] += (f1 * inv_m[p] + g_mobile[p, 1]) * dt
+            vel[p, 2] += (f2 * inv_m[p] + g_mobile[p, 2]) * dt
+            angvel[p, 0] += t0 * inv_I[p] * dt
+            angvel[p, 1] += t1 * inv_I[p] * dt
+            angvel[p, 2] += t2 * inv_I[p] * dt
+        for p in prange(n):
+            pos[p, 0] += vel[p, 0] * dt
+            pos[p, 1] += vel[p, 1] * dt
+            pos[p, 2] += vel[p, 2] * dt
+            e0 = pos[p, 0] - ref_pos[p, 0]
+            e1 = pos[p, 1] - ref_pos[p, 1]
+            e2 = pos[p, 2] - ref_pos[p, 2]
+            disp2[p] = e0 * e0 + e1 * e1 + e2 * e2
+        if flg[F_ENERGY]:
+            for k in prange(npair):
+                _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, dt, n, eterm[k])
+            for k in range(npair):
+                for a in range(5):
+                    acc[a] += eterm[k, a]
+            E_t = 0.0
+            for k in range(npair):
+                E_t += esc[k, 10]
+            acc[A_DT] -= E_t - acc[A_ET]
+            acc[A_ET] = E_t
+        for w in range(nw):
+            wpts[w, 0] += wvel[w, 0] * dt
+            wpts[w, 1] += wvel[w, 1] * dt
+            wpts[w, 2] += wvel[w, 2] * dt
+        done += 1
+    return done
