@@ -9,14 +9,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from wetlib import packing, scenes
+from wetlib import backends, packing, scenes
 from wetlib.params import Liquid, Numerics, Params
 from wetlib.runner import run_scene
 from wetlib.timestep import UnsafeTimeStep
 from wetlib.yade_env import yade_available
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-BACKENDS = ["reference"] + (["yade"] if yade_available() else [])
+BACKENDS = backends.available()
 WET = Params(liquid=Liquid(gamma_s=0.072))
 DRY = Params(liquid=Liquid(gamma_s=0.0, eta=0.0))
 

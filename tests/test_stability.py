@@ -8,12 +8,13 @@ window can only push the observed limit up, by a few per cent: hence [0.97, 1.06
 """
 import pytest
 
+from wetlib import backends
 from wetlib.stability import CASES, case_params, observed_limit, override_outcome
 from wetlib.timestep import critical_timesteps
 from wetlib.yade_env import yade_available
 
 PERSISTENT = {c[0]: c for c in CASES if c[5] == "persistent"}
-BACKENDS = ["reference"] + (["yade"] if yade_available() else [])
+BACKENDS = backends.available()
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

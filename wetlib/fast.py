@@ -30,6 +30,11 @@ def set_threads(n):
     numba.set_num_threads(n)
 
 
+def max_threads():
+    import numba
+    return numba.config.NUMBA_NUM_THREADS
+
+
 def get_threads():
     import numba
     return numba.get_num_threads()
@@ -68,7 +73,8 @@ class FastEngine(ReferenceEngine):
         self.fj = np.zeros((npair, 3))
         self.ti = np.zeros((npair, 3))
         self.tj = np.zeros((npair, 3))
-        self.cflag = np.zeros(npair, dtype=np.bool_)
+        # 2 where the pair was a contact last step: a spring carried over by the remap
+        self.cflag = np.where(np.any(self.contacts["u"] != 0, axis=1), 2, 0).astype(np.int64)
         self.rec = np.zeros((npair, 14))
         self.esc = np.zeros((npair, 20))
         self.eterm = np.zeros((npair, 5))
@@ -164,7 +170,7 @@ class FastEngine(ReferenceEngine):
     def _sync_last(self):
         """The last step's pair geometry and forces, in the reference's `last` layout."""
         v, r = self.verlet, self.rec
-        c = np.nonzero(self.cflag)[0]
+        c = np.nonzero(self.cflag == 2)[0]
         g = types.SimpleNamespace(i=v.i, j=v.j, delta=r[:, 0].copy(), n=r[:, 1:4].copy(),
                                   branch=r[:, 4:7].copy(), vn=r[:, 7].copy())
         wet = self.bridges is not None

@@ -29,7 +29,7 @@ A_DN, A_DT, A_DL, A_WC, A_WW, A_ET = range(6)
 
 
 # ----------------------------------------------------------------------------- force law
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy")
 def normal_contact_force(delta, vn, kn, gamma_n, clip):
     """forces.normal_contact_force for one pair (repulsive positive)."""
     if delta > 0.0:
@@ -40,21 +40,23 @@ def normal_contact_force(delta, vn, kn, gamma_n, clip):
     return f
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy")
 def capillary_force(delta, R, xi, lam, d_rupt):
     """forces.capillary_force for one live bridge (negative: attractive)."""
     if delta > d_rupt:
         return 0.0
-    return -xi * R * math.exp(-max(delta, 0.0) / lam)
+    if delta <= 0.0:
+        return -xi * R * 1.0       # exp(-0/lambda) = 1 exactly: the same bits, no exp
+    return -xi * R * math.exp(-delta / lam)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy")
 def viscous_force(delta, vn, R, eta, delta0):
     """forces.viscous_force for one live bridge (repulsive positive)."""
     return -(1.5 * math.pi * eta * R ** 2 / (max(delta, 0.0) + delta0)) * vn
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy")
 def bridge_constants(Ri, Rj, is_wall, V_b, lambda_c):
     """(R, lambda) of a new bridge: forces.bridge_radius, size_ratio, decay_length."""
     if is_wall:
@@ -65,7 +67,7 @@ def bridge_constants(Ri, Rj, is_wall, V_b, lambda_c):
     return R, lambda_c * r ** -0.5 * math.sqrt(V_b / R)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy")
 def tangential_force(u0, u1, u2, v0, v1, v2, fn, kt, gamma_t, mu, dt, elastic):
     """forces.tangential_force for one contact; u already rotated. Returns (ft, u) as 6 floats."""
     u0 = u0 + v0 * dt
@@ -89,7 +91,7 @@ def tangential_force(u0, u1, u2, v0, v1, v2, fn, kt, gamma_t, mu, dt, elastic):
     return f0, f1, f2, u0, u1, u2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy")
 def rotate_spring(u0, u1, u2, a0, a1, a2, n0, n1, n2, spin):
     """forces.rotate_spring for one contact: old normal a, new normal n, spin = dt/2 n.(w_i+w_j)."""
     # u - u x (a x n)
@@ -103,7 +105,7 @@ def rotate_spring(u0, u1, u2, a0, a1, a2, n0, n1, n2, spin):
 
 
 # ------------------------------------------------------------------------ neighbour cells
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sphere_pairs(pos, radii, cut, period_y):
     """Sphere pairs (i < j) with |x_j - x_i| < R_i + R_j + cut (minimum image along y when
     period_y > 0), sorted by (i, j); a cell list, O(N)."""
@@ -204,10 +206,13 @@ def sphere_pairs(pos, radii, cut, period_y):
 
 
 # ---------------------------------------------------------------------------------- step
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, Rb, lam,
-          d_rupt, formed, ruptured, fj, ti, tj, rec, esc, prm, flg, n):
-    """Forces of pair k (on j; i gets the opposite), written into pair arrays only."""
+          d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, prm, flg, n):
+    """Forces of pair k (on j; i gets the opposite), written into pair arrays only.
+
+    Returns 0 (no force: fj is not written), 1 (a bridge only) or 2 (a contact, with torques).
+    """
     dt, kn, kt = prm[P_DT], prm[P_KN], prm[P_KT]
     i, j = I[k], J[k]
     wall = j >= n
@@ -277,7 +282,8 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
             esc[k, 7], esc[k, 8], esc[k, 9] = cj0, cj1, cj2
             esc[k, 10] = 0.5 * kt * (u0 * u0 + u1 * u1 + u2 * u2)
     else:
-        u[k, 0] = u[k, 1] = u[k, 2] = 0.0
+        if cflag[k]:     # the spring of a contact that just opened (u is zero otherwise)
+            u[k, 0] = u[k, 1] = u[k, 2] = 0.0
         if flg[F_ENERGY]:
             esc[k, 0] = 0.0
             esc[k, 10] = 0.0
@@ -300,9 +306,13 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
             if prm[P_ETA] > 0:
                 fv = viscous_force(delta, vn, Rb[k], prm[P_ETA], prm[P_DELTA0])
         F = fn + fc + fv
-    fj[k, 0] = F * n0 + ft0
-    fj[k, 1] = F * n1 + ft1
-    fj[k, 2] = F * n2 + ft2
+    active = 2 if contact else (1 if flg[F_WET] and alive[k] else 0)
+    if active:
+        fj[k, 0] = F * n0 + ft0
+        fj[k, 1] = F * n1 + ft1
+        fj[k, 2] = F * n2 + ft2
+    else:
+        fj[k, 0] = fj[k, 1] = fj[k, 2] = 0.0    # read by the wall sum and the energy budget
     if flg[F_ENERGY]:
         esc[k, 11], esc[k, 12], esc[k, 13] = ft0, ft1, ft2
         esc[k, 14], esc[k, 15], esc[k, 16] = n0, n1, n2
@@ -312,10 +322,10 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
         rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7] = b0, b1, b2, vn
         rec[k, 8], rec[k, 9], rec[k, 10] = ft0, ft1, ft2
         rec[k, 11], rec[k, 12], rec[k, 13] = fn, fc, fv
-    return contact
+    return active
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, dt, n, out):
     """Work and dissipation of pair k over the step (reference._account), from the mean of
     the relative velocities before and after the velocity update."""
@@ -352,7 +362,7 @@ def _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, dt, n, out):
         out[A_WW] = -dt * (fj[k, 0] * vj0 + fj[k, 1] * vj1 + fj[k, 2] * vj2)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii, inv_m, inv_I,
               g_mobile, ext, wpts, wnrm, wvel, ref_pos, ref_wpts, u, n_prev, alive, Rb, lam,
               d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, eterm, wall_force, acc, prm, flg):
@@ -383,8 +393,8 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
         record = rec if step == n_steps - 1 else rec[:0]
         for k in prange(npair):
             cflag[k] = _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev,
-                             alive, Rb, lam, d_rupt, formed, ruptured, fj, ti, tj, record, esc,
-                             prm, flg, n)
+                             alive, Rb, lam, d_rupt, formed, ruptured, fj, ti, tj, cflag,
+                             record, esc, prm, flg, n)
         for w in range(nw):
             wall_force[w, 0] = wall_force[w, 1] = wall_force[w, 2] = 0.0
         for q in range(wall_pairs.shape[0]):
@@ -397,23 +407,23 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
             f0 = f1 = f2 = 0.0
             t0 = t1 = t2 = 0.0
             for k in range(ip[p], ip[p + 1]):
-                f0 += -fj[k, 0]
-                f1 += -fj[k, 1]
-                f2 += -fj[k, 2]
-            for q in range(jp[p], jp[p + 1]):
-                k = jorder[q]
-                f0 += fj[k, 0]
-                f1 += fj[k, 1]
-                f2 += fj[k, 2]
-            if inv_I[p] != 0.0:
-                for k in range(ip[p], ip[p + 1]):
-                    if cflag[k]:
+                a = cflag[k]
+                if a:
+                    f0 += -fj[k, 0]
+                    f1 += -fj[k, 1]
+                    f2 += -fj[k, 2]
+                    if a == 2:
                         t0 += ti[k, 0]
                         t1 += ti[k, 1]
                         t2 += ti[k, 2]
-                for q in range(jp[p], jp[p + 1]):
-                    k = jorder[q]
-                    if cflag[k]:
+            for q in range(jp[p], jp[p + 1]):
+                k = jorder[q]
+                a = cflag[k]
+                if a:
+                    f0 += fj[k, 0]
+                    f1 += fj[k, 1]
+                    f2 += fj[k, 2]
+                    if a == 2:
                         t0 += tj[k, 0]
                         t1 += tj[k, 1]
                         t2 += tj[k, 2]
@@ -427,7 +437,7 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
             angvel[p, 0] += t0 * inv_I[p] * dt
             angvel[p, 1] += t1 * inv_I[p] * dt
             angvel[p, 2] += t2 * inv_I[p] * dt
-        for p in prange(n):
+            # the pair pass is over: this particle's position may move now
             pos[p, 0] += vel[p, 0] * dt
             pos[p, 1] += vel[p, 1] * dt
             pos[p, 2] += vel[p, 2] * dt

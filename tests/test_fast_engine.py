@@ -1,0 +1,199 @@
+"""The compiled engine (`fast`) against the NumPy definition of the law and the reference engine.
+
+Tolerances: both engines evaluate each term with the same operations in the same order (see
+fast_kernels.py), so the law agrees pointwise to a few ulp; whole runs differ only by the order
+in which a particle's pair forces are summed (round-off, 1e-16 relative per step), which a
+dense packing amplifies exponentially: hence tight bounds on short runs only.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from wetlib import backends, fast, forces
+from wetlib import fast_kernels as K
+from wetlib.params import Liquid, Material, Numerics, Params
+from wetlib.scenes import SceneSpec, WallSpec
+
+pytestmark = pytest.mark.skipif(not fast.available(), reason="numba not installed (make setup)")
+
+R = 5e-4
+ULP = 4 * np.finfo(float).eps       # a few roundings of difference at most
+
+
+def _close(a, b, scale):
+    return np.max(np.abs(np.asarray(a) - np.asarray(b))) <= ULP * scale
+
+
+def test_compiled_law_equals_numpy_law_pointwise():
+    rng = np.random.default_rng(1)
+    m = 400
+    delta = np.concatenate([rng.uniform(-1e-5, 1e-4, m), [0.0, -0.0, 1e-4, 2e-4]])
+    vn = rng.normal(0, 0.1, len(delta))
+    for clip in (True, False):
+        ref = forces.normal_contact_force(delta, vn, 1e6, 0.5, clip)
+        got = [K.normal_contact_force(d, v, 1e6, 0.5, clip) for d, v in zip(delta, vn)]
+        assert _close(got, ref, np.abs(ref).max())
+    Ri = rng.uniform(4e-4, 6e-4, len(delta))
+    Rj = np.where(rng.random(len(delta)) < 0.2, np.inf, rng.uniform(4e-4, 6e-4, len(delta)))
+    V_b = 1e-12
+    Rb = forces.bridge_radius(Ri, Rj)
+    lam = forces.decay_length(V_b, Rb, forces.size_ratio(Ri, Rj), 0.9)
+    got = np.array([K.bridge_constants(a, b, np.isinf(b), V_b, 0.9) for a, b in zip(Ri, Rj)])
+    assert _close(got[:, 0], Rb, Rb.max()) and _close(got[:, 1], lam, lam.max())
+    d_rupt = float(forces.rupture_distance(V_b))
+    xi = 2 * math.pi * 0.072
+    ref = forces.capillary_force(delta, Rb, xi, lam, d_rupt)
+    got = [K.capillary_force(d, r, xi, l, d_rupt) for d, r, l in zip(delta, Rb, lam)]
+    assert _close(got, ref, xi * Rb.max())
+    assert np.count_nonzero(ref) not in (0, len(ref))        # both branches were exercised
+    ref = forces.viscous_force(delta, vn, Rb, 1e-3, 1e-6)
+    got = [K.viscous_force(d, v, r, 1e-3, 1e-6) for d, v, r in zip(delta, vn, Rb)]
+    assert _close(got, ref, np.abs(ref).max())
+    # tangential spring: rotation into the new frame, then the Coulomb cap, both rules
+    k = 200
+    n_old = rng.normal(size=(k, 3))
+    n_old /= np.linalg.norm(n_old, axis=1)[:, None]
+    n_new = n_old + 0.01 * rng.normal(size=(k, 3))
+    n_new /= np.linalg.norm(n_new, axis=1)[:, None]
+    u = 1e-6 * rng.normal(size=(k, 3))
+    wi, wj = rng.normal(0, 50, (k, 3)), rng.normal(0, 50, (k, 3))
+    dt = 8e-8
+    ref_u = forces.rotate_spring(u, n_old, n_new, wi, wj, dt)
+    spin = 0.5 * dt * np.einsum("ij,ij->i", n_new, wi + wj)
+    got_u = np.array([K.rotate_spring(*u[q], *n_old[q], *n_new[q], spin[q]) for q in range(k)])
+    assert _close(got_u, ref_u, np.abs(ref_u).max())
+    vt = rng.normal(0, 0.05, (k, 3))
+    fn = rng.uniform(-0.1, 2.0, k)
+    for coulomb in ("trial", "elastic"):
+        ft, un = forces.tangential_force(ref_u, vt, fn, 8e5, 0.5, 0.4, dt, coulomb)
+        got = np.array([K.tangential_force(*ref_u[q], *vt[q], fn[q], 8e5, 0.5, 0.4, dt,
+                                           coulomb == "elastic") for q in range(k)])
+        assert _close(got[:, :3], ft, np.abs(ft).max())
+        assert _close(got[:, 3:], un, np.abs(un).max())
+        slide = np.linalg.norm(ft, axis=1) >= 0.4 * np.maximum(fn, 0) * (1 - 1e-12)
+        assert 0 < slide.sum() < k                        # sticking and sliding both tested
+
+
+def _spec(pos, vel, radii, liquid, walls=(), period_y=None, fixed=None, numerics=None,
+          material=None, gravity=(0.0, 0.0, 0.0)):
+    p = Params(material=material or Material(), liquid=liquid,
+               numerics=numerics or Numerics(coulomb="trial"))
+    return SceneSpec("pair", np.array(pos, float), np.array(radii, float), p, duration=0.0,
+                     output_dt=1.0, vel=np.array(vel, float), walls=list(walls),
+                     period_y=period_y, fixed=fixed, gravity=gravity)
+
+
+CASES = {
+    "oblique_sliding_pair": dict(pos=[[0, 0, 0], [2 * R - 2e-6, 3e-4, 0]],
+                                 vel=[[0.1, 0, 0.05], [-0.1, -0.2, 0]], radii=[R, 0.8 * R],
+                                 liquid=Liquid(gamma_s=0.0, eta=0.0)),
+    "bridged_pair_separating": dict(pos=[[0, 0, 0], [2 * R - 1e-7, 0, 0]],
+                                    vel=[[-0.02, 0.01, 0], [0.03, 0, 0]], radii=[R, R],
+                                    liquid=Liquid(gamma_s=0.072, eta=5e-3, V_b=1e-12)),
+    "sphere_on_moving_wet_wall": dict(
+        pos=[[0, 0, R - 1e-7]], vel=[[0.05, 0, -0.02]], radii=[R],
+        liquid=Liquid(gamma_s=0.072, eta=1e-3, V_b=1e-12, wet_walls=True),
+        walls=[WallSpec((0, 0, 0), (0, 0, 1), (0, 0, 0.01), "floor")], gravity=(0, 0, -9.81)),
+    "periodic_trio_on_fixed_sphere": dict(
+        pos=[[0, 0.2 * R, 0], [0, 2.1 * R, 2 * R - 1e-6], [0, 9.3 * R, 2 * R], [0, 0, -2 * R]],
+        vel=[[0.01, -0.05, 0], [0, 0.05, -0.1], [0, 0.1, 0], [0, 0, 0]],
+        radii=[R, R, 0.9 * R, R], liquid=Liquid(gamma_s=0.072, eta=1e-3, V_b=1e-12),
+        period_y=10 * R, fixed=np.array([False, False, False, True]), gravity=(0, 0, -9.81)),
+}
+
+
+@pytest.mark.parametrize("coulomb", ["trial", "elastic"])
+@pytest.mark.parametrize("case", list(CASES))
+def test_fast_agrees_with_reference_to_round_off(case, coulomb):
+    spec = _spec(**CASES[case], numerics=Numerics(coulomb=coulomb))
+    hist = {}
+    for name in ("reference", "fast"):
+        be = backends.make_backend(spec, name)
+        rows = []
+        for _ in range(20):
+            be.advance(200)
+            fr = be.frame()
+            rows.append((fr.pos.copy(), fr.vel.copy(), be.engine.angvel.copy(), fr.n_bridges,
+                         fr.energy_budget["D_normal"] + fr.energy_budget["D_lubrication"]))
+        hist[name] = rows
+    for a, b in zip(hist["reference"], hist["fast"]):
+        x_scale = np.abs(a[0]).max() + R
+        v_scale = np.abs(a[1]).max() + 1e-3
+        # round-off only: 4000 steps of 1e-16 relative differences stay far below 1e-12
+        assert np.max(np.abs(a[0] - b[0])) < 1e-12 * x_scale
+        assert np.max(np.abs(a[1] - b[1])) < 1e-10 * v_scale
+        assert np.max(np.abs(a[2] - b[2])) < 1e-10 * (np.abs(a[2]).max() + 1.0)
+        assert a[3] == b[3]
+        assert abs(a[4] - b[4]) <= 1e-9 * (abs(a[4]) + 1e-18)
+
+
+def _threads_run(threads, spec, steps):
+    fast.set_threads(threads)
+    be = backends.make_backend(spec, "fast")
+    be.advance(steps)
+    fr = be.frame()
+    return fr.pos.copy(), fr.vel.copy(), be.engine.angvel.copy(), fr.n_bridges
+
+
+@pytest.mark.skipif(fast.max_threads() < 2, reason="one core: no second thread to compare")
+def test_thread_count_gives_bitwise_identical_results():
+    from wetlib import scenes
+    # the scene with everything: fixed bed, a wall, periodic y, gravity, bridges and friction
+    p = Params(liquid=Liquid(gamma_s=0.072), numerics=Numerics(dt=8e-8))
+    spec = scenes.column(p, n=120, aspect=2.0, duration=0.01, output_dt=1e-3)
+    before = fast.get_threads()
+    try:
+        one = _threads_run(1, spec, 3000)
+        two = _threads_run(2, spec, 3000)
+    finally:
+        fast.set_threads(before)
+    assert one[3] == two[3] > 0
+    for a, b in zip(one[:3], two[:3]):
+        assert np.array_equal(a, b)          # bit for bit, not merely close
+    assert not np.array_equal(one[0], spec.pos)  # and it moved
+
+
+def test_wet_compression_1000_grains_agrees_with_reference():
+    from wetlib import scenes
+    from wetlib.runner import row_measures
+    p = Params(liquid=Liquid(gamma_s=0.072))
+    spec = scenes.compression(p, n=1000, wall_speed=0.2, strain=0.3, output_dt=2e-5)
+    sig = {}
+    for name in ("reference", "fast"):
+        be = backends.make_backend(spec, name)
+        sig[name] = []
+        for k in range(8):
+            be.set_wall_speed_factor(min(1.0, (k + 0.5) / 4))
+            be.advance(250)
+            sig[name].append(row_measures(spec, be)["sigma_zz"])
+    s_ref, s_fast = np.array(sig["reference"]), np.array(sig["fast"])
+    rms = np.sqrt(np.mean(s_ref ** 2))
+    dev = np.abs(s_ref - s_fast) / rms
+    print(f"\n|sigma_zz difference| / rms stress, reference vs fast, every 250 steps: "
+          f"{np.array2string(dev, precision=3)}")
+    assert rms > 0
+    assert dev.max() < 1e-6
+
+
+def test_energy_budget_closes_on_fast_as_on_reference(tmp_path):
+    import pandas as pd
+    from wetlib import scenes
+    from wetlib.runner import run_scene
+    p = Params(liquid=Liquid(gamma_s=0.072, eta=1e-3))
+    spec = scenes.impact(p, n=40, speed=1.0, output_dt=1e-5)
+    spec.duration = spec.info["time_to_impact"] + 4e-4
+    err = {}
+    for name in ("reference", "fast"):
+        run_scene(spec, name, str(tmp_path / name), progress=False)
+        err[name] = pd.read_csv(tmp_path / name / "timeseries.csv")["energy_budget_error"]
+    assert err["fast"].max() < 0.01
+    # the same residual, not merely a small one: it is normalised by the energy that moved,
+    # and the two runs part only by round-off grown over the impact (measured: 7e-9)
+    assert np.max(np.abs(err["fast"] - err["reference"])) < 1e-7
+
+
+def test_bad_thread_count_is_refused():
+    from wetlib.errors import ParameterError
+    with pytest.raises(ParameterError, match="threads"):
+        fast.set_threads(0)
