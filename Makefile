@@ -4,6 +4,7 @@ DEBS    := yade python3-numpy python3-scipy python3-matplotlib python3-pandas py
 STAMP   := .setup.stamp
 SUDO    := $(shell [ "$$(id -u)" = 0 ] && echo "" || (command -v sudo >/dev/null && echo sudo || echo NOSUDO))
 BACKEND ?= yade
+THREADS ?= 1
 QUICK   ?= 0
 QFLAG   := $(if $(filter 1,$(QUICK)),--quick,)
 SDIR    := results/$(if $(filter 1,$(QUICK)),studies_quick,studies)
@@ -17,7 +18,7 @@ help:
 	@echo "make bench  - throughput of both backends, written to results/bench/"
 	@echo "make -j2 workprecision / make stability - error against run time; stiff and extreme cases"
 	@echo "make setup  - install YADE and the Python packages from Debian (idempotent)"
-	@echo "make -j2 study-compression|study-impact|study-collapse [QUICK=1] [BACKEND=yade|reference]"
+	@echo "make -j2 study-compression|study-impact|study-collapse [QUICK=1] [BACKEND=yade|reference|fast] [THREADS=n]"
 
 # Idempotent: installs only what dpkg does not already report as installed.
 setup: $(STAMP)
@@ -28,10 +29,12 @@ $(STAMP):
 	  echo "installing:$$missing"; \
 	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $$missing; \
 	fi
-	@$(PY) -c "import numpy, scipy, matplotlib, pandas, pytest" && $(PY) -c "from wetlib.yade_env import import_yade; import_yade()" >/dev/null
+	@$(PY) -c "import numpy, scipy, matplotlib, pandas, pytest, numba" && $(PY) -c "from wetlib.yade_env import import_yade; import_yade()" >/dev/null
+	@$(PY) -m wetlib.fast
 	@touch $@
 
 test: setup
+	@$(PY) -m wetlib.fast
 	$(PY) -m pytest -q -n 2 tests
 
 demo: setup
@@ -75,7 +78,7 @@ endif
 $(SDIR)/$(1)/.row-%: | $(STAMP)
 	@mkdir -p $(SDIR)/$(1)
 	@echo "study $(1): row $$* (BACKEND=$(BACKEND) unless the row pins one) -> $(SDIR)/$(1)/$$*.log"
-	@$(PY) -m wetlib.study run $(1) $$* --backend $(BACKEND) $(QFLAG) > $(SDIR)/$(1)/$$*.log 2>&1 \
+	@$(PY) -m wetlib.study run $(1) $$* --backend $(BACKEND) --threads $(THREADS) $(QFLAG) > $(SDIR)/$(1)/$$*.log 2>&1 \
 	  || { echo "study $(1): row $$* FAILED, end of its log:"; tail -n 15 $(SDIR)/$(1)/$$*.log; exit 1; }
 study-$(1): $$(patsubst %,$(SDIR)/$(1)/.row-%,$$($(1)_TODO))
 	$(PY) -m wetlib.study figure $(1) $(QFLAG)

@@ -100,6 +100,9 @@ def build_parser():
                         help="time between output rows [s] (default: the scene's)")
         sp.add_argument("--no-plot", action="store_true", help="do not draw the run's figures")
         sp.add_argument("--quiet", action="store_true", help="no progress lines")
+        sp.add_argument("--threads", type=int, default=1,
+                        help="fast engine: threads of its compiled loops; the result is bitwise "
+                             "the same for every count (default 1)")
         g = sp.add_argument_group("scene")
         for flag, name, typ, unit, default, text in flags:
             g.add_argument(flag, dest=f"s_{name}", type=typ, default=default,
@@ -127,6 +130,17 @@ def scene_from_args(args, params=None):
     return scenes.SCENES[args.scene](params, n=args.n, seed=args.seed, **kw)
 
 
+def set_threads(backend, threads):
+    """--threads: the fast engine's compiled-loop threads (refused for the other engines)."""
+    if backend == "fast":
+        from .fast import set_threads as fast_threads
+        fast_threads(threads)
+    elif threads != 1:
+        from .errors import Unsupported
+        raise Unsupported(f"threads = {threads!r}: only the fast engine takes --threads "
+                          f"(YADE's OpenMP threads: OMP_NUM_THREADS)")
+
+
 def cmd_run(args):
     from . import rundir
     from .runner import run_scene
@@ -134,6 +148,7 @@ def cmd_run(args):
     rundir.check_out_dir(args.out)
     params = params_from_args(args)
     backends.check_supported(params, args.backend, wet=not params.liquid.is_dry)
+    set_threads(args.backend, args.threads)
     spec = scene_from_args(args, params)
     summary = run_scene(spec, args.backend, args.out, progress=not args.quiet)
     if not args.no_plot:

@@ -113,8 +113,20 @@ class FastEngine(ReferenceEngine):
     def step(self):
         self.run(1)
 
-    def _advance(self, n_steps):
-        """n_steps compiled steps, rebuilding the neighbour list whenever it must."""
+    @property
+    def last(self):
+        """The last step's pair geometry and forces (built on demand: a copy of pair arrays)."""
+        if self._last_stale:
+            self._sync_last()
+        return self._last
+
+    @last.setter
+    def last(self, value):
+        self._last, self._last_stale = value, False
+
+    def _advance(self, n_steps, record=True):
+        """n_steps compiled steps, rebuilding the neighbour list whenever it must; record: keep
+        the last step's pair geometry and forces (for `last` and the frames)."""
         left = int(n_steps)
         ext = (np.zeros((0, 3)) if self.external_force is None
                else np.ascontiguousarray(np.broadcast_to(self.external_force, (self.n, 3)), float))
@@ -131,7 +143,8 @@ class FastEngine(ReferenceEngine):
                 self.inv_m, self.inv_I, self.g_mobile, ext, w.points, w.normals, w.velocities,
                 self.verlet.ref_pos, self.verlet.ref_walls, c["u"], c["n_prev"], alive, Rb,
                 lam, d_rupt, self.formed, self.ruptured, self.fj, self.ti, self.tj, self.cflag,
-                self.rec, self.esc, self.eterm, self.wall_force, self.acc, prm, flg)
+                self.rec if record else self.rec[:0], self.esc, self.eterm, self.wall_force,
+                self.acc, prm, flg)
             self.step_count += done
             self.time += done * self.dt
             left -= done
@@ -139,7 +152,10 @@ class FastEngine(ReferenceEngine):
                 raise RuntimeError("fast engine: a compiled call made no step")
         self._collect_counts()
         self._sync_energy()
-        self._sync_last()
+        if record:
+            self._last_stale = True
+        else:
+            self.last = None       # not recorded: no stale pair arrays under `last`
 
     def run(self, n_steps, every=None, callback=None):
         n_steps = int(n_steps)
@@ -152,7 +168,7 @@ class FastEngine(ReferenceEngine):
                 if self.body_force is not None:
                     f = self.body_force(self)
                     self.external_force = f if base is None else base + f
-                self._advance(1)
+                self._advance(1, record=s == n_steps - 1)
                 self.external_force = base
                 if every and self.step_count % every == 0:
                     self.check_finite()
@@ -174,8 +190,9 @@ class FastEngine(ReferenceEngine):
         g = types.SimpleNamespace(i=v.i, j=v.j, delta=r[:, 0].copy(), n=r[:, 1:4].copy(),
                                   branch=r[:, 4:7].copy(), vn=r[:, 7].copy())
         wet = self.bridges is not None
-        self.last = dict(g=g, c=c, fn=r[:, 11].copy(), ft=r[c, 8:11].copy(),
-                         fc=r[:, 12].copy() if wet else None, fv=r[:, 13].copy() if wet else None)
+        self._last = dict(g=g, c=c, fn=r[:, 11].copy(), ft=r[c, 8:11].copy(),
+                          fc=r[:, 12].copy() if wet else None, fv=r[:, 13].copy() if wet else None)
+        self._last_stale = False
 
 
 def available():
@@ -184,3 +201,27 @@ def available():
     except ImportError:
         return False
     return True
+
+
+def compile_kernels():
+    """Compile (or load from numba's on-disk cache) every kernel: a tiny wet run with a wall,
+    periodic y and a fixed sphere touches each of them. Returns the seconds it took."""
+    import time
+    from .neighbours import Walls
+    from .params import Liquid, Params
+    t0 = time.perf_counter()
+    R = 5e-4
+    e = FastEngine([[0, 0, R], [0, 2 * R, R], [2 * R, 0, R]], [R, R, R],
+                   Params(liquid=Liquid(V_b=1e-12)), period_y=8 * R,
+                   walls=Walls.from_list([((0, 0, 0), (0, 0, 1), (0, 0, 0))]),
+                   fixed=[False, False, True])
+    e.wet()
+    e.run(2)
+    return time.perf_counter() - t0
+
+
+if __name__ == "__main__":      # `python3 -m wetlib.fast`: make setup pays the JIT cost once
+    if available():
+        print(f"fast engine: kernels compiled or loaded from cache in {compile_kernels():.1f} s")
+    else:
+        print("fast engine: numba is not installed (make setup installs python3-numba)")

@@ -47,6 +47,11 @@ def versions(backend_name):
     if backend_name == "yade":
         from .yade_env import yade_version
         v["yade"] = yade_version()
+    if backend_name == "fast":
+        import numba
+        from .fast import get_threads
+        v["numba"] = numba.__version__
+        v["fast_threads"] = get_threads()      # recorded; the result does not depend on it
     return v
 
 

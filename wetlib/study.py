@@ -548,6 +548,8 @@ def main(argv=None):
     ap.add_argument("--backend", default="yade", choices=backends.names())
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--stale", action="store_true", help="todo: re-run stale rows too")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="run: the fast engine's threads (same result for every count)")
     a = ap.parse_args(argv)
     try:
         if a.cmd == "todo":
@@ -562,6 +564,8 @@ def main(argv=None):
             rows = read_rows(a.name, a.quick)
             if a.row not in rows:
                 raise ParameterError(f"row = {a.row!r} is not in studies/{a.name}.csv")
+            from .cli import set_threads
+            set_threads(read_rows(a.name, a.quick)[a.row]["backend"] or a.backend, a.threads)
             run(a.name, a.row, a.backend, a.quick)
             return 0
         return figure(a.name, a.quick)
