@@ -15,7 +15,7 @@ STUDIES := compression impact collapse
 help:
 	@echo "make demo   - set up, then run one small scene of each kind and draw its pictures"
 	@echo "make test   - set up, then run the test suite (smoke sizes, < 10 min)"
-	@echo "make bench  - throughput of both backends, written to results/bench/"
+	@echo "make bench  - throughput of every engine and its outside peers, written to results/bench/"
 	@echo "make -j2 workprecision / make stability - error against run time; stiff and extreme cases"
 	@echo "make setup  - install YADE and the Python packages from Debian (idempotent)"
 	@echo "make -j2 study-compression|study-impact|study-collapse [QUICK=1] [BACKEND=yade|reference|fast] [THREADS=n]"
@@ -40,7 +40,16 @@ test: setup
 demo: setup
 	$(PY) -m wetlib demo --out results/demo
 
+# the outside peers' engines are installed here, on demand, not by setup (LIGGGHTS: Debian's
+# `liggghts`; YADE's native wet law comes with yade)
+PEER_DEBS := liggghts
 bench: setup
+	@missing=$$(for p in $(PEER_DEBS); do dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "ok installed" || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  if [ "$(SUDO)" = NOSUDO ]; then echo "make bench: no root or sudo: peer rows without$$missing"; else \
+	  echo "installing the bench's peers:$$missing"; \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $$missing || echo "make bench: could not install$$missing: its rows are skipped"; fi; \
+	fi
 	$(PY) -m wetlib bench --out results/bench
 
 # One target a scene (make -j2 runs two side by side: measured to scale at efficiency 0.95),

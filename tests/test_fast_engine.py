@@ -197,3 +197,41 @@ def test_bad_thread_count_is_refused():
     from wetlib.errors import ParameterError
     with pytest.raises(ParameterError, match="threads"):
         fast.set_threads(0)
+
+
+def test_fast_engine_leaves_yade_openmp_threads_alone():
+    """numba's thread pool must not change the OpenMP default that YADE, sharing libgomp in the
+    same process, runs with (measured: it set every core, and YADE's sums then varied)."""
+    import ctypes
+    import ctypes.util
+    import os
+    from wetlib.fast import compile_kernels
+    gomp = ctypes.util.find_library("gomp")
+    if gomp is None:
+        pytest.skip("no libgomp")
+    before = ctypes.CDLL(gomp).omp_get_max_threads()
+    compile_kernels()
+    fast.set_threads(fast.max_threads())
+    try:
+        compile_kernels()
+    finally:
+        fast.set_threads(1)
+    assert ctypes.CDLL(gomp).omp_get_max_threads() == before == int(os.environ["OMP_NUM_THREADS"])
+
+
+def test_python_side_force_path_agrees_with_reference():
+    """A body force evaluated every step (how packings are prepared) takes the step-by-step
+    path of the fast engine: same result as the reference to round-off."""
+    from wetlib.fast import FastEngine
+    from wetlib.reference import ReferenceEngine
+    p = Params(liquid=Liquid(gamma_s=0.0, eta=0.0), numerics=Numerics(coulomb="trial"))
+    pos = [[0, 0, 0], [2 * R - 1e-6, 1e-4, 0], [0, 2 * R, 1e-5]]
+    out = []
+    for cls in (ReferenceEngine, FastEngine):
+        e = cls(pos, [R, R, 0.9 * R], p, gravity=(0, 0, 0))
+        m = e.mass[:, None]
+        e.body_force = lambda eng: -m * 1000.0 * (eng.pos - eng.pos.mean(axis=0))
+        e.run(500)
+        out.append(e.pos.copy())
+    assert np.max(np.abs(out[0] - out[1])) < 1e-12 * R
+    assert np.max(np.abs(out[0] - np.array(pos))) > 1e-9        # the force did move them

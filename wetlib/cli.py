@@ -113,11 +113,9 @@ def build_parser():
     demo.add_argument("--backend", choices=backends.names(), default="reference")
     plot = sub.add_parser("plot", help="draw the figures of a run directory")
     plot.add_argument("run_dir")
-    bench = sub.add_parser("bench", help="throughput of both backends, side by side")
+    bench = sub.add_parser("bench", help="throughput of every engine and its peers, side by side")
     bench.add_argument("--out", default="results/bench")
-    bench.add_argument("--repeats", type=int, default=3)
-    bench.add_argument("--n", type=int, default=1000)
-    bench.add_argument("--steps", type=int, default=1000)
+    bench.add_argument("--repeats", type=int, default=3, help="runs per row (the median is kept)")
     return ap
 
 
@@ -179,7 +177,7 @@ def main(argv=None):
             return 0
         if args.cmd == "bench":
             from .bench import bench
-            return bench(args.out, n=args.n, steps=args.steps, repeats=args.repeats)
+            return bench(args.out, repeats=args.repeats)
     except ParameterError as exc:          # includes UnsafeTimeStep and Unsupported
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -11,6 +11,7 @@ two-pass scheme in fast_kernels.py); a test checks it.
 from __future__ import annotations
 
 import math
+import os
 import types
 
 import numpy as np
@@ -18,6 +19,31 @@ import numpy as np
 from . import fast_kernels as K
 from .neighbours import VerletList
 from .reference import ReferenceEngine
+
+
+def _keep_openmp_threads():
+    """Start numba's OpenMP thread pool now, then give the process back its OpenMP setting.
+
+    Starting its pool, numba sets libgomp's default thread count to every core; YADE, which
+    shares libgomp in the same process, would then run with that many threads (unlike its
+    OMP_NUM_THREADS = 1 default, see wetlib/__init__.py): slower on two cores, and its sums
+    no longer repeat bit for bit. numba's own loops name their thread count explicitly, so
+    they are unaffected (tests/test_fast_engine.py checks both).
+    """
+    import ctypes
+    import ctypes.util
+    global _POOL_STARTED
+    if _POOL_STARTED:
+        return
+    from numba.np.ufunc import parallel
+    parallel._launch_threads()
+    _POOL_STARTED = True
+    name = ctypes.util.find_library("gomp")
+    if parallel.threading_layer() == "omp" and name:
+        ctypes.CDLL(name).omp_set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
+
+
+_POOL_STARTED = False
 
 
 def set_threads(n):
@@ -53,7 +79,7 @@ class FastEngine(ReferenceEngine):
     chunk = 1 << 30        # steps per compiled call (a rebuild ends a call early)
 
     def __init__(self, *args, **kw):
-        self._formed_total = self._ruptured_total = 0
+        _keep_openmp_threads()
         super().__init__(*args, **kw)
         self.acc = np.zeros(6)
 

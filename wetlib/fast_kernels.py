@@ -284,9 +284,6 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
     else:
         if cflag[k]:     # the spring of a contact that just opened (u is zero otherwise)
             u[k, 0] = u[k, 1] = u[k, 2] = 0.0
-        if flg[F_ENERGY]:
-            esc[k, 0] = 0.0
-            esc[k, 10] = 0.0
     F = fn
     fc = fv = 0.0
     if flg[F_WET]:
@@ -313,7 +310,9 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
         fj[k, 2] = F * n2 + ft2
     else:
         fj[k, 0] = fj[k, 1] = fj[k, 2] = 0.0    # read by the wall sum and the energy budget
-    if flg[F_ENERGY]:
+    if flg[F_ENERGY] and active:       # a pair without force does no work
+        if active == 1:
+            esc[k, 0] = 0.0                # no dashpot without contact
         esc[k, 11], esc[k, 12], esc[k, 13] = ft0, ft1, ft2
         esc[k, 14], esc[k, 15], esc[k, 16] = n0, n1, n2
         esc[k, 17], esc[k, 18], esc[k, 19] = fc, fv, vn
@@ -447,13 +446,15 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
             disp2[p] = e0 * e0 + e1 * e1 + e2 * e2
         if flg[F_ENERGY]:
             for k in prange(npair):
-                _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, dt, n, eterm[k])
-            for k in range(npair):
-                for a in range(5):
-                    acc[a] += eterm[k, a]
+                if cflag[k]:
+                    _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, dt, n, eterm[k])
             E_t = 0.0
-            for k in range(npair):
-                E_t += esc[k, 10]
+            for k in range(npair):       # serial, in pair order: the same sum on any thread count
+                if cflag[k]:
+                    for a in range(5):
+                        acc[a] += eterm[k, a]
+                    if cflag[k] == 2:
+                        E_t += esc[k, 10]
             acc[A_DT] -= E_t - acc[A_ET]
             acc[A_ET] = E_t
         for w in range(nw):

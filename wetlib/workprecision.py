@@ -1,12 +1,13 @@
-"""`make workprecision`: error against run time, per scene, for dt, the backend and YADE's k.
+"""`make workprecision`: error against run time, per scene, for dt, the engine and YADE's k.
 
     python3 -m wetlib.workprecision run SCENE     # one scene's sweep -> wp_SCENE.csv (+ curves)
     python3 -m wetlib.workprecision summary       # errors, figures, the cheapest-setting table
                                                   # (wetlib/workprecision_report.py)
 
 Each scene runs at a small size through the same row loop as the studies (runner.simulate:
-wall ramp, measures, energy guard); the cost is the wall time of the stepping (one core). Both
-backends run one law (YADE's Coulomb variant), so that they differ in numerics only. Errors
+wall ramp, measures, energy guard); the cost is the wall time of the stepping (one core). All
+three engines (reference, fast, YADE) run one law (YADE's Coulomb variant), so that they differ
+in numerics only. Errors
 are taken against the finest run (YADE at dt0 / 8, k = 1), whose own error is estimated by
 Richardson from the dt sequence (the wet collapse sweeps k only, against k = 1 at dt0). Three errors per run:
   * window: relative L2 difference of the plotted curve (sigma_zz(t) or E_cx(t)/E_p0, the
@@ -99,10 +100,12 @@ def methods(case: WPCase):
     if case.k_only:
         out = [(reference_method(case), "yade", 1, 1, 0)]
         out += [("YADE dt0, k sweep", "yade", 1, k, 0) for k in (2, 5, 10, 20)]
+        out += [("fast, dt sweep", "fast", f, 1, 0) for f in (1, 2)]
         return out + [("chaos floor", "yade", 1, case.twin_k, i) for i in range(1, N_REPLICAS + 1)]
     out = [("converged", "yade", 1 / 8, 1, 0)]
     out += [("reference, dt sweep", "reference", f, 1, 0) for f in case.ref_factors]
     out += [("YADE k = 1, dt sweep", "yade", f, 1, 0) for f in case.yade_factors]
+    out += [("fast, dt sweep", "fast", f, 1, 0) for f in case.yade_factors]
     if case.wet:
         out += [("YADE dt0, k sweep", "yade", 1, k, 0) for k in (2, 5, 10, 20, 50)]
         out += [("YADE 2 dt0, k sweep", "yade", 2, k, 0) for k in (5, 10)]
@@ -112,7 +115,7 @@ def methods(case: WPCase):
 
 def make_spec(case: WPCase, dt, k, perturbation=0):
     from . import scenes
-    # the reference runs YADE's Coulomb variant, so that the backends differ in numerics only
+    # reference and fast run YADE's Coulomb variant, so that the engines differ in numerics only
     p = Params(liquid=Liquid(**case.liquid),
                numerics=Numerics(dt=dt, bridge_every=k, allow_unsafe_dt=True, coulomb="elastic"))
     spec = scenes.SCENES[case.scene](p, **case.kwargs)

@@ -78,7 +78,8 @@ def dt_sequence(df):
     """The k = 1 dt sweeps of both backends, one run per dt (same scheme: the reference's where
     both ran), without the converged run."""
     seq = df[df.method.str.endswith("dt sweep") & (df.status == "ok")]
-    seq = seq.sort_values("backend").drop_duplicates("dt_over_dt0")   # "reference" < "yade"
+    # one scheme on every engine: the first of "fast" < "reference" < "yade" where several ran
+    seq = seq.sort_values("backend").drop_duplicates("dt_over_dt0")
     return seq.sort_values("dt")
 
 
@@ -152,7 +153,7 @@ def _write_csv(df, path):
 
 
 LINE_STYLE = {"reference, dt sweep": "o-", "YADE k = 1, dt sweep": "s-", "YADE dt0, k sweep": "^-",
-              "YADE 2 dt0, k sweep": "v-"}
+              "YADE 2 dt0, k sweep": "v-", "fast, dt sweep": "D-"}
 
 
 def plot_scene(out, name, case, df, floors, p, t_win):
