@@ -230,7 +230,7 @@ def test_python_side_force_path_agrees_with_reference():
     for cls in (ReferenceEngine, FastEngine):
         e = cls(pos, [R, R, 0.9 * R], p, gravity=(0, 0, 0))
         m = e.mass[:, None]
-        e.body_force = lambda eng: -m * 1000.0 * (eng.pos - eng.pos.mean(axis=0))
+        e.body_force = lambda eng: -m * 1e6 * (eng.pos - eng.pos.mean(axis=0))
         e.run(500)
         out.append(e.pos.copy())
     assert np.max(np.abs(out[0] - out[1])) < 1e-12 * R

@@ -25,6 +25,22 @@ def test_every_study_row_passes_the_dt_check(name, quick):
         check_timestep(rep)     # raises UnsafeTimeStep, naming the row's limiting term
 
 
+@pytest.mark.parametrize("quick", [False, True])
+@pytest.mark.parametrize("name", list(study.STUDIES))
+def test_every_study_row_runs_on_every_engine(name, quick):
+    """BACKEND=fast (or reference) for any row: the engine accepts the row's settings; an engine
+    without multi-rate, and a dry row on any engine, run at k = 1 (exact); YADE keeps a wet
+    row's k."""
+    from wetlib import backends
+    for rid, row in study.read_rows(name, quick).items():
+        for be in backends.names():
+            p = study.row_params(row, be)
+            backends.check_supported(p, be, wet=not p.liquid.is_dry)
+            k = p.numerics.bridge_every
+            holds = be == "yade" and not p.liquid.is_dry
+            assert k == (row["numerics"].get("bridge_every", 1) if holds else 1), (rid, be)
+
+
 def test_max_bridge_every_caps_k_at_study_size_only():
     full, quick = study.read_rows("collapse", False), study.read_rows("collapse", True)
     assert full["g010_a2"]["numerics"]["bridge_every"] == 10

@@ -198,16 +198,28 @@ def status(name, quick, backend, stream=sys.stdout):
     return counts
 
 
+def row_params(row, backend):
+    """The row's parameters on one engine. The row's k (bridge_every) is YADE's multi-rate
+    setting for the liquid: an engine without multi-rate computes every force every step, and
+    a dry row has no liquid forces to hold (both run at k = 1, exact; the engines refuse k > 1
+    there rather than record a setting they do not apply)."""
+    from . import backends
+    from .params import Liquid, Numerics, Params
+    numerics = dict(row["numerics"])
+    liquid = Liquid(**row["liquid"])
+    if not backends.info(backend).multirate or liquid.is_dry:
+        numerics.pop("bridge_every", None)
+    return Params(liquid=liquid, numerics=Numerics(**numerics))
+
+
 def run(name, rid, backend, quick):
     """Run one row from the table itself (not from a file that make's times could outdate)."""
     from . import MODEL_VERSION, scenes
-    from .params import Liquid, Numerics, Params
     from .plots import plot_run
     from .runner import run_scene
     row = read_rows(name, quick)[rid]
-    params = Params(liquid=Liquid(**row["liquid"]), numerics=Numerics(**row["numerics"]))
-    spec = scenes.SCENES[row["scene"]](params, **row["scene_kwargs"])
     be = row["backend"] or backend
+    spec = scenes.SCENES[row["scene"]](row_params(row, be), **row["scene_kwargs"])
     d = os.path.join(out_dir(name, quick), rid)
     stamp = {"row_hash": row_hash(row, be),
              "row_stamp": {"row": row, "backend": be, "model_version": MODEL_VERSION}}
