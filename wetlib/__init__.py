@@ -10,9 +10,11 @@ import os as _os
 # One OpenMP thread per process unless the user says otherwise. It must be set before any
 # library loads libgomp (matplotlib's and scipy's imports can), or YADE starts with one
 # spinning thread per core: -j2 is slower than -j1 on this 2-core machine (make bench) and
-# two runs side by side (make -j2) then slow down ~15x.
+# two runs side by side (make -j2) then slow down ~15x. The wait policy is left at libgomp's
+# default (spin briefly, then sleep): with one YADE thread nothing waits, and the fast engine's
+# threads need the brief spin (its step is several parallel loops: 5 us a step of thread
+# hand-over against 150 us with OMP_WAIT_POLICY=PASSIVE, measured at 2 threads).
 _os.environ.setdefault("OMP_NUM_THREADS", "1")
-_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.2.0"
 

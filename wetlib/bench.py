@@ -127,10 +127,11 @@ def _write_profile(path, be, k, spec, steps, wall):
         f.write("\n".join(lines) + "\n")
 
 
-def _spawn(case, profile=None, env_extra=None):
-    threads = case[4]
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads), OMP_WAIT_POLICY="PASSIVE",
-               **(env_extra or {}))
+def _spawn(case, profile=None):
+    backend, threads = case[1], case[4]
+    # YADE's threads are OpenMP's; the fast engine's are numba's (set by the worker), and its
+    # process keeps YADE's default of one OpenMP thread
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads) if backend == "yade" else "1")
     cmd = [PY, "-m", "wetlib.bench", json.dumps(case)]
     if profile:
         cmd.append(profile)
