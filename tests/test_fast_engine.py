@@ -235,3 +235,14 @@ def test_python_side_force_path_agrees_with_reference():
         out.append(e.pos.copy())
     assert np.max(np.abs(out[0] - out[1])) < 1e-12 * R
     assert np.max(np.abs(out[0] - np.array(pos))) > 1e-9        # the force did move them
+
+
+def test_default_is_one_thread():
+    """Without --threads the engine runs on one thread (numba's own default is every core)."""
+    import subprocess
+    import sys
+    code = ("from wetlib import fast; fast.compile_kernels(); import numba; "
+            "print(numba.get_num_threads(), fast.get_threads())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=__import__("os").path.dirname(__import__("os").path.dirname(__file__)))
+    assert out.stdout.split()[-2:] == ["1", "1"]

@@ -10,7 +10,6 @@ two-pass scheme in fast_kernels.py); a test checks it.
 """
 from __future__ import annotations
 
-import math
 import os
 import types
 
@@ -35,15 +34,20 @@ def _keep_openmp_threads():
     global _POOL_STARTED
     if _POOL_STARTED:
         return
+    import numba
     from numba.np.ufunc import parallel
     parallel._launch_threads()
     _POOL_STARTED = True
     name = ctypes.util.find_library("gomp")
     if parallel.threading_layer() == "omp" and name:
         ctypes.CDLL(name).omp_set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
+    # one thread unless asked (numba's own default is every core: two runs side by side, as
+    # `make -j2` starts them, would then fight for the cores, measured 10x slower)
+    numba.set_num_threads(_REQUESTED or 1)
 
 
 _POOL_STARTED = False
+_REQUESTED = None
 
 
 def set_threads(n):
@@ -53,6 +57,8 @@ def set_threads(n):
     top = numba.config.NUMBA_NUM_THREADS
     if not isinstance(n, int) or not 1 <= n <= top:
         raise ParameterError(f"threads = {n!r} is outside the allowed range [1, {top}]")
+    global _REQUESTED
+    _REQUESTED = n
     numba.set_num_threads(n)
 
 
@@ -62,8 +68,9 @@ def max_threads():
 
 
 def get_threads():
+    """The threads the next engine step runs on (1 unless set_threads asked for more)."""
     import numba
-    return numba.get_num_threads()
+    return numba.get_num_threads() if _POOL_STARTED else (_REQUESTED or 1)
 
 
 class CellList(VerletList):
@@ -76,7 +83,6 @@ class CellList(VerletList):
 
 class FastEngine(ReferenceEngine):
     neighbour_list = CellList
-    chunk = 1 << 30        # steps per compiled call (a rebuild ends a call early)
 
     def __init__(self, *args, **kw):
         _keep_openmp_threads()
@@ -164,7 +170,7 @@ class FastEngine(ReferenceEngine):
             c = self.contacts
             w = self.walls
             done = K.run_steps(
-                min(left, self.chunk), self.verlet.i, self.verlet.j, self.ip, self.jp,
+                left, self.verlet.i, self.verlet.j, self.ip, self.jp,
                 self.jorder, self.wall_pairs, self.pos, self.vel, self.angvel, self.radii,
                 self.inv_m, self.inv_I, self.g_mobile, ext, w.points, w.normals, w.velocities,
                 self.verlet.ref_pos, self.verlet.ref_walls, c["u"], c["n_prev"], alive, Rb,

@@ -1,9 +1,9 @@
 """Packings: a dense spherical aggregate and a column in a box, reproducible and cached.
 
-Both are made dry and frictionless, by the reference engine up to FAST_BUILD_N grains and by the
-compiled engine above (the NumPy engine would take hours there) (so grains slide into a
-dense random packing), with a strong normal dashpot and a drag that removes kinetic
-energy; the result is then handed to either backend:
+Both are made dry and frictionless (so grains slide into a dense random packing), with a
+strong normal dashpot and a drag that removes kinetic energy, by the reference engine up to
+FAST_BUILD_N grains and by the compiled engine above (the NumPy engine would take hours there);
+the result is then handed to any engine:
 - aggregate: random loose cloud in a sphere, pulled to its centre by a uniform
   central acceleration, until at rest (compaction towards the centre; a free surface
   that is rounded by construction, so no carving is needed);

@@ -100,7 +100,6 @@ def methods(case: WPCase):
     if case.k_only:
         out = [(reference_method(case), "yade", 1, 1, 0)]
         out += [("YADE dt0, k sweep", "yade", 1, k, 0) for k in (2, 5, 10, 20)]
-        out += [("fast, dt sweep", "fast", f, 1, 0) for f in (1, 2)]
         return out + [("chaos floor", "yade", 1, case.twin_k, i) for i in range(1, N_REPLICAS + 1)]
     out = [("converged", "yade", 1 / 8, 1, 0)]
     out += [("reference, dt sweep", "reference", f, 1, 0) for f in case.ref_factors]
