@@ -246,3 +246,15 @@ def test_default_is_one_thread():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=__import__("os").path.dirname(__import__("os").path.dirname(__file__)))
     assert out.stdout.split()[-2:] == ["1", "1"]
+
+
+def test_bench_tiles_do_not_interact():
+    """The bench's large systems are copies of the 1000-grain aggregate: each copy must bring
+    exactly its own contacts and bridges, and no pair may join two copies."""
+    from wetlib.bench import bench_spec
+    one, two = bench_spec(1000, True, 1, "scene"), bench_spec(2000, True, 1, "tiled")
+    be1, be2 = backends.make_backend(one, "fast"), backends.make_backend(two, "fast")
+    f1, f2 = be1.frame(), be2.frame()
+    assert f2.n_bridges == 2 * f1.n_bridges > 0
+    v = be2.engine.verlet
+    assert np.all((v.i < 1000) == (v.j < 1000))          # every candidate pair inside one copy

@@ -11,7 +11,6 @@ import pytest
 from wetlib import backends
 from wetlib.stability import CASES, case_params, observed_limit, override_outcome
 from wetlib.timestep import critical_timesteps
-from wetlib.yade_env import yade_available
 
 PERSISTENT = {c[0]: c for c in CASES if c[5] == "persistent"}
 BACKENDS = backends.available()

@@ -37,7 +37,7 @@ def test_every_study_row_runs_on_every_engine(name, quick):
             p = study.row_params(row, be)
             backends.check_supported(p, be, wet=not p.liquid.is_dry)
             k = p.numerics.bridge_every
-            holds = be == "yade" and not p.liquid.is_dry
+            holds = backends.info(be).multirate and not p.liquid.is_dry
             assert k == (row["numerics"].get("bridge_every", 1) if holds else 1), (rid, be)
 
 
