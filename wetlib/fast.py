@@ -42,7 +42,7 @@ def _keep_openmp_threads():
     if parallel.threading_layer() == "omp" and name:
         ctypes.CDLL(name).omp_set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
     # one thread unless asked (numba's own default is every core: two runs side by side, as
-    # `make -j2` starts them, would then fight for the cores, measured 10x slower)
+    # `make -j2` starts them, would then fight for the cores: a 60-grain impact took 64 s, not 1.8)
     numba.set_num_threads(_REQUESTED or 1)
 
 
