@@ -258,37 +258,37 @@ def _find(rows, case, backend):
     return next((r for r in rows if r["case"] == case and r["backend"] == backend), None)
 
 
+# notes: name -> (numerator row, denominator row, divisor); a row is (case, backend)
+RATIOS = {
+    "fast_wet_over_liggghts_wet": (("aggregate_wet", "fast"), ("peer_liggghts_wet", "liggghts"), 1),
+    "fast_wet_over_yade_native_wet": (("aggregate_wet", "fast"),
+                                      ("peer_yade_native_wet", "yade-ViscElCapMat"), 1),
+    "fast_wet_over_reference_wet": (("aggregate_wet", "fast"), ("aggregate_wet", "reference"), 1),
+    "fast_wet_over_yade_wet_k1": (("aggregate_wet", "fast"), ("aggregate_wet_k1", "yade"), 1),
+    "fast_energy_budget_cost": (("aggregate_wet_no_budget", "fast"), ("aggregate_wet", "fast"), 1),
+    "fast_20k_speedup_2_threads": (("threads_20k_t2", "fast"), ("threads_20k_t1", "fast"), 1),
+    # cost ratios: the rate of the small system over that of the large one
+    "fast_cost_100k_over_1k": (("scaling_1k", "fast"), ("scaling_100k", "fast"), 1),
+    "fast_cost_10k_over_1k": (("scaling_1k", "fast"), ("scaling_10k", "fast"), 1),
+    # parallel efficiency: two threads' (or two runs') rate over twice one's
+    "openmp_j2_parallel_efficiency": (("aggregate_dry_j2", "yade"), ("aggregate_dry", "yade"), 2),
+    "two_runs_parallel_efficiency": (("aggregate_dry_2x_parallel", "yade"),
+                                     ("aggregate_dry", "yade"), 2),
+}
+
+
 def _notes(rows):
     """Ratios measured side by side in this run (None where a row is missing)."""
-    def rate(case, backend):
-        r = _find(rows, case, backend)
+    def rate(case_backend):
+        r = _find(rows, *case_backend)
         return r["particle_steps_per_s"] if r else None
-
-    def ratio(a, b):
-        return a / b if a and b else None
-    ns = {r["case"]: r["ns_per_particle_step"] for r in rows if r["case"].startswith("scaling")}
+    notes = {}
+    for name, (num, den, divisor) in RATIOS.items():
+        a, b = rate(num), rate(den)
+        notes[name] = a / b / divisor if a and b else None
     big = _find(rows, "scaling_100k", "fast")
-    return {
-        "fast_wet_over_liggghts_wet": ratio(rate("aggregate_wet", "fast"),
-                                            rate("peer_liggghts_wet", "liggghts")),
-        "fast_wet_over_yade_native_wet": ratio(rate("aggregate_wet", "fast"),
-                                               rate("peer_yade_native_wet", "yade-ViscElCapMat")),
-        "fast_wet_over_reference_wet": ratio(rate("aggregate_wet", "fast"),
-                                             rate("aggregate_wet", "reference")),
-        "fast_wet_over_yade_wet_k1": ratio(rate("aggregate_wet", "fast"),
-                                           rate("aggregate_wet_k1", "yade")),
-        "fast_energy_budget_cost": ratio(rate("aggregate_wet_no_budget", "fast"),
-                                         rate("aggregate_wet", "fast")),
-        "fast_20k_speedup_2_threads": ratio(rate("threads_20k_t2", "fast"),
-                                            rate("threads_20k_t1", "fast")),
-        "fast_cost_100k_over_1k": ratio(ns.get("scaling_100k"), ns.get("scaling_1k")),
-        "fast_cost_10k_over_1k": ratio(ns.get("scaling_10k"), ns.get("scaling_1k")),
-        "fast_peak_rss_bytes_per_grain_100k": big["peak_rss_bytes_per_grain"] if big else None,
-        "openmp_j2_parallel_efficiency": (lambda a, b: a / b / 2 if a and b else None)(
-            rate("aggregate_dry_j2", "yade"), rate("aggregate_dry", "yade")),
-        "two_runs_parallel_efficiency": (lambda a, b: a / b / 2 if a and b else None)(
-            rate("aggregate_dry_2x_parallel", "yade"), rate("aggregate_dry", "yade")),
-    }
+    notes["fast_peak_rss_bytes_per_grain_100k"] = big["peak_rss_bytes_per_grain"] if big else None
+    return notes
 
 
 def _write(out, rows, notes):
