@@ -1,24 +1,26 @@
 # wetdem: wet granular DEM study package. Every target runs /usr/bin/python3 (YADE's interpreter).
 PY      := /usr/bin/python3
-DEBS    := yade python3-numpy python3-scipy python3-matplotlib python3-pandas python3-pytest python3-pytest-xdist python3-numba
+DEBS    := yade python3-numpy python3-scipy python3-matplotlib python3-pandas python3-pytest python3-pytest-xdist python3-numba \
+           python3-nbclient python3-nbformat python3-ipykernel python3-vtk9
 STAMP   := .setup.stamp
 SUDO    := $(shell [ "$$(id -u)" = 0 ] && echo "" || (command -v sudo >/dev/null && echo sudo || echo NOSUDO))
-BACKEND ?= yade
+BACKEND ?= fast
 THREADS ?= 1
 QUICK   ?= 0
 QFLAG   := $(if $(filter 1,$(QUICK)),--quick,)
 SDIR    := results/$(if $(filter 1,$(QUICK)),studies_quick,studies)
 STUDIES := compression impact collapse
 
-.PHONY: setup test demo bench workprecision stability clean help $(addprefix study-,$(STUDIES)) studies study-status
+.PHONY: setup test demo notebooks bench workprecision stability clean help $(addprefix study-,$(STUDIES)) studies study-status
 
 help:
 	@echo "make demo   - set up, then run one small scene of each kind and draw its pictures"
-	@echo "make test   - set up, then run the test suite (smoke sizes, < 10 min)"
+	@echo "make test   - set up, then run the test suite (smoke sizes, < 15 min)"
+	@echo "make notebooks - run the results-comparison notebooks headless into results/notebooks/"
 	@echo "make bench  - throughput of every engine and its outside peers, written to results/bench/"
 	@echo "make -j2 workprecision / make stability - error against run time; stiff and extreme cases"
 	@echo "make setup  - install YADE and the Python packages from Debian (idempotent)"
-	@echo "make -j2 study-compression|study-impact|study-collapse [QUICK=1] [BACKEND=yade|reference|fast] [THREADS=n]"
+	@echo "make -j2 study-compression|study-impact|study-collapse [QUICK=1] [BACKEND=fast|yade|reference] [THREADS=n]"
 
 # Idempotent: installs only what dpkg does not already report as installed.
 setup: $(STAMP)
@@ -29,7 +31,7 @@ $(STAMP):
 	  echo "installing:$$missing"; \
 	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $$missing; \
 	fi
-	@$(PY) -c "import numpy, scipy, matplotlib, pandas, pytest, numba" && $(PY) -c "from wetlib.yade_env import import_yade; import_yade()" >/dev/null
+	@$(PY) -c "import numpy, scipy, matplotlib, pandas, pytest, numba, nbclient, nbformat, ipykernel, vtk" && $(PY) -c "from wetlib.yade_env import import_yade; import_yade()" >/dev/null
 	@$(PY) -m wetlib.fast
 	@touch $@
 
@@ -39,6 +41,15 @@ test: setup
 
 demo: setup
 	$(PY) -m wetlib demo --out results/demo
+
+# executed copies (with their figures) in results/notebooks/, not committed; to work in them:
+# apt-get install jupyter-notebook, then jupyter-notebook notebooks/
+notebooks: setup
+	@mkdir -p results/notebooks
+	cd notebooks && for nb in *.ipynb; do echo "notebook $$nb"; \
+	  $(PY) -c "import sys, nbformat, nbclient; nb = nbformat.read(sys.argv[1], 4); nbclient.NotebookClient(nb, timeout=600, kernel_name='python3').execute(); nbformat.write(nb, '../results/notebooks/' + sys.argv[1])" $$nb || exit 1; \
+	done
+	@echo "executed notebooks in results/notebooks/ (open: jupyter-notebook notebooks/)"
 
 # the outside peers' engines are installed here, on demand, not by setup (LIGGGHTS: Debian's
 # `liggghts`; YADE's native wet law comes with yade)

@@ -83,11 +83,6 @@ def test_packing_cache_key_covers_every_module_on_its_path(tmp_path):
     for name in ("packing.py", "reference.py", "bridges.py", "forces.py", "neighbours.py",
                  "timestep.py", "params.py", "measures.py", "fast.py", "fast_kernels.py"):
         assert name in src
-    # the compiled engine builds only the packings above FAST_BUILD_N grains: only their keys
-    # follow its code
-    small = packing.packing_sources(n=packing.FAST_BUILD_N)
-    big = packing.packing_sources(n=packing.FAST_BUILD_N + 1)
-    assert "fast_kernels.py" in big and "fast.py" not in small and "reference.py" in small
     here = tmp_path / "wetlib"
     shutil.copytree(os.path.dirname(packing.__file__), here)
     before = packing._code_hash(str(here))

@@ -11,7 +11,6 @@ import subprocess
 import pytest
 
 from wetlib import study
-from wetlib.yade_env import yade_available
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -48,27 +47,28 @@ def test_a_fresh_clone_plans_no_committed_row_and_exactly_an_edited_one(tmp_path
 def test_status_names_what_changed(tmp_path, monkeypatch):
     rows = study.read_rows("compression", True)
     row = dict(rows["g025"])
-    assert study.row_state("compression", "g025", row, "yade", True) == ("done", "")
+    be = study.DEFAULT_BACKEND
+    assert study.row_state("compression", "g025", row, be, True) == ("done", "")
     edited = json.loads(json.dumps(row))
     edited["liquid"]["gamma_s"] = 0.03
-    state, why = study.row_state("compression", "g025", edited, "yade", True)
+    state, why = study.row_state("compression", "g025", edited, be, True)
     assert state == "stale" and "liquid.gamma_s 0.025 -> 0.03" in why
     state, why = study.row_state("compression", "g025", row, "reference", True)
-    assert state == "stale" and "backend yade -> reference" in why
+    assert state == "stale" and f"backend {be} -> reference" in why
 
 
-@pytest.mark.skipif(not yade_available(), reason="YADE not installed")
 def test_a_committed_row_re_run_reproduces_its_summary(tmp_path):
-    """The reproducibility claim, checkable: QUICK impact g072_v4 (about a minute on YADE)."""
+    """The reproducibility claim, checkable: QUICK impact g072_v4 on the studies' engine."""
     from wetlib import scenes
     from wetlib.params import Liquid, Numerics, Params
     from wetlib.runner import run_scene
     row = study.read_rows("impact", True)["g072_v4"]
     committed = json.load(open(os.path.join(study.out_dir("impact", True), "g072_v4", "summary.json")))
-    assert committed["row_hash"] == study.row_hash(row, "yade")
+    be = study.DEFAULT_BACKEND
+    assert committed["row_hash"] == study.row_hash(row, be)
     params = Params(liquid=Liquid(**row["liquid"]), numerics=Numerics(**row["numerics"]))
     spec = scenes.SCENES[row["scene"]](params, **row["scene_kwargs"])
-    new = run_scene(spec, "yade", str(tmp_path / "again"), progress=False)
+    new = run_scene(spec, be, str(tmp_path / "again"), progress=False)
     timing = {"wall_s", "particle_steps_per_s", "row_hash", "row_stamp"}
     for k, v in committed.items():
         if k not in timing:

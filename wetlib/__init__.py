@@ -16,6 +16,17 @@ import os as _os
 # hand-over against 150 us with OMP_WAIT_POLICY=PASSIVE, measured at 2 threads).
 _os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+# Imported from an interpreter without the Debian packages (a pyenv or venv `python3` on
+# PATH): stop at once with one line, not a traceback from deep inside a run.
+import importlib.util as _ilu  # noqa: E402
+import sys as _sys  # noqa: E402
+
+_MISSING = [m for m in ("numpy", "scipy", "matplotlib", "pandas") if _ilu.find_spec(m) is None]
+if _MISSING:
+    raise SystemExit(f"wetlib: {_sys.executable} has no {', '.join(_MISSING)}. Run wetlib with "
+                     "/usr/bin/python3 (Debian's, which YADE uses; `make setup` installs the "
+                     "packages), or through ./wetdem, which always does.")
+
 __version__ = "0.2.0"
 
 # The version of the *results*: bump it when a change alters what a run computes by design
@@ -23,4 +34,8 @@ __version__ = "0.2.0"
 # this version, its row definition and its backend (wetlib.study.row_hash); refactors that
 # leave results bit for bit the same do not invalidate hours of committed rows. The test
 # that re-runs a committed row (tests/test_study_done.py) catches a forgotten bump.
-MODEL_VERSION = "1"
+# 2: packings built by the compiled engine at every size (the reference built those up to 5000
+#    grains): every packing, so every run, changes at round-off level and then chaotically.
+MODEL_VERSION = "2"
+
+from .rundir import load_run  # noqa: E402,F401  (the one way to read a run back)

@@ -110,7 +110,8 @@ def build_parser():
         add_param_flags(sp)
     demo = sub.add_parser("demo", help="one small run of each scene, with pictures")
     demo.add_argument("--out", default="results/demo")
-    demo.add_argument("--backend", choices=backends.names(), default="reference")
+    demo.add_argument("--backend", choices=backends.names(), default=None,
+                      help="default: the fast engine (the reference where numba is missing)")
     plot = sub.add_parser("plot", help="draw the figures of a run directory")
     plot.add_argument("run_dir")
     bench = sub.add_parser("bench", help="throughput of every engine and its peers, side by side")

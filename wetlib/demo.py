@@ -1,4 +1,9 @@
-"""`make demo`: one small run of each scene (a few minutes in all), with its pictures."""
+"""`make demo`: one small run of each scene on the fastest validated engine, with pictures.
+
+The package's main path in under three minutes on a fresh machine (after `make setup`): a
+water-wet aggregate compressed past its peak (to 20 % strain), the same aggregate's impact on
+a plane, and a weakly wet column collapsing through to its deposit at rest (8 sqrt(H0/g)).
+"""
 from __future__ import annotations
 
 import os
@@ -9,17 +14,20 @@ from .params import Liquid, Numerics, Params
 from .plots import plot_run
 from .runner import run_scene
 
-# small but complete: aggregates of 80 grains with water (Table 1 dt), and a 200-grain column
-# with a weak liquid (water would hold a column this small, SPEC section 7) at dt = 1.5e-7 s,
-# the largest step the safety check accepts for these grains (tangential term)
+# 100-grain aggregates with water at Table 1's dt; a 200-grain column with a weak liquid
+# (water holds a column this small: SPEC section 7, and README "size matters") at
+# dt = 1.5e-7 s, the largest step the safety check accepts for these grains (tangential term)
 DEMO = [
-    ("compression", 0.072, 8e-8, dict(n=80, wall_speed=0.1, strain=0.2)),
-    ("impact", 0.072, 8e-8, dict(n=80, speed=1.0)),
-    ("column", 0.01, 1.5e-7, dict(n=200, aspect=2.0, duration=0.04)),
+    ("compression", 0.072, 8e-8, dict(n=100, wall_speed=0.1, strain=0.2)),
+    ("impact", 0.072, 8e-8, dict(n=100, speed=1.0)),
+    ("column", 0.01, 1.5e-7, dict(n=200, aspect=2.0, duration_factor=8.0)),
 ]
+DEMO_BACKEND = "fast"      # the fastest engine; validated against the reference to round-off
 
 
-def demo(out, backend="reference"):
+def demo(out, backend=None):
+    from . import backends
+    backend = backend or (DEMO_BACKEND if DEMO_BACKEND in backends.available() else "reference")
     t0 = time.time()
     for scene, gamma_s, dt, kw in DEMO:
         params = Params(liquid=Liquid(gamma_s=gamma_s), numerics=Numerics(dt=dt))
@@ -27,6 +35,6 @@ def demo(out, backend="reference"):
         d = os.path.join(out, scene)
         s = run_scene(spec, backend, d)
         plot_run(d)
-        print(f"{scene}: {d} ({s['wall_s']:.0f} s wall, {s['n_steps']} steps)")
+        print(f"{scene} on {backend}: {d} ({s['wall_s']:.0f} s wall, {s['n_steps']} steps)")
     print(f"demo done in {time.time() - t0:.0f} s: figures in {out}/*/*.png")
     return 0

@@ -1,8 +1,8 @@
 """Packings: a dense spherical aggregate and a column in a box, reproducible and cached.
 
 Both are made dry and frictionless (so grains slide into a dense random packing), with a
-strong normal dashpot and a drag that removes kinetic energy, by the reference engine up to
-FAST_BUILD_N grains and by the compiled engine above (the NumPy engine would take hours there);
+strong normal dashpot and a drag that removes kinetic energy, by the compiled engine (`fast`;
+the NumPy reference where numba is missing: 4-10x slower at 100-200 grains, hours at 100 k);
 the result is then handed to any engine:
 - aggregate: random loose cloud in a sphere, pulled to its centre by a uniform
   central acceleration, until at rest (compaction towards the centre; a free surface
@@ -27,10 +27,6 @@ from .params import Liquid, Material, Numerics, ParameterError, Params
 from .reference import ReferenceEngine
 from .timestep import critical_timesteps, sphere_mass
 
-# at and below this size the packings stay those of the reference engine, as every study and
-# test has used them; above it (bench-size aggregates) the compiled engine builds them
-FAST_BUILD_N = 5000
-
 CACHE_DIR = os.environ.get("WETLIB_CACHE", os.path.join(os.path.dirname(os.path.dirname(
     os.path.abspath(__file__))), "cache"))
 
@@ -54,12 +50,13 @@ def loose_cloud(radii, inside, lo, hi, rng, phi=0.2):
     return pts[np.argsort(score, kind="stable")[:len(radii)]]
 
 
-def _builder(n):
-    """The engine class that builds an n-grain packing (see FAST_BUILD_N)."""
-    if n <= FAST_BUILD_N:
-        return ReferenceEngine
-    from .fast import FastEngine
-    return FastEngine
+def _builder():
+    """The engine class that builds packings: the compiled one where numba is installed.
+
+    (Until MODEL_VERSION 2 the reference built every packing up to 5000 grains: a fresh
+    machine's demo then spent 160 s of its 4 minutes in two small packings, against 21 s.)"""
+    from . import fast
+    return fast.FastEngine if fast.available() else ReferenceEngine
 
 
 def solid_volume(radii):
@@ -128,17 +125,15 @@ class ColumnSpec:
             raise ParameterError(f"width_y = {self.width_y!r} is outside the allowed range [2 d_max, inf)")
 
 
-def packing_sources(here=None, n=None):
-    """The wetlib modules on the path of an n-grain packing: packing.py and every module it
-    imports, transitively (read from their `from .x import` and `from . import x` lines, so a
-    new import counts at once). The compiled engine is on the path only above FAST_BUILD_N
-    grains (n None: every size)."""
+def packing_sources(here=None):
+    """The wetlib modules on the path of a packing: packing.py and every module it imports,
+    transitively (read from their `from .x import` and `from . import x` lines, so a new
+    import counts at once)."""
     here = here or os.path.dirname(os.path.abspath(__file__))
     seen, todo = set(), ["packing"]
-    skip = {"fast"} if n is not None and n <= FAST_BUILD_N else set()   # _builder's choice
     while todo:
         mod = todo.pop()
-        if mod in seen or mod in skip or not os.path.exists(os.path.join(here, mod + ".py")):
+        if mod in seen or not os.path.exists(os.path.join(here, mod + ".py")):
             continue
         seen.add(mod)
         with open(os.path.join(here, mod + ".py")) as f:
@@ -148,20 +143,22 @@ def packing_sources(here=None, n=None):
     return sorted(m + ".py" for m in seen)
 
 
-def _code_hash(here=None, n=None):
+def _code_hash(here=None):
     """Any change to a module on the packing's path makes a new cache key."""
     here = here or os.path.dirname(os.path.abspath(__file__))
     h = hashlib.sha1()
-    for name in packing_sources(here, n):
+    for name in packing_sources(here):
         h.update(name.encode())
         with open(os.path.join(here, name), "rb") as f:
             h.update(f.read())
     return h.hexdigest()
 
 
-def _cached(kind, spec, build, n):
-    """Build once per spec and code version; cache as .npz (atomic write) keyed by their hash."""
-    key = hashlib.sha1(json.dumps([kind, asdict(spec), _code_hash(n=n)], sort_keys=True).encode()
+def _cached(kind, spec, build):
+    """Build once per spec, code version and building engine; cache as .npz (atomic write)
+    keyed by their hash."""
+    key = hashlib.sha1(json.dumps([kind, asdict(spec), _code_hash(), _builder().__name__],
+                                  sort_keys=True).encode()
                        ).hexdigest()[:12]
     path = os.path.join(CACHE_DIR, f"{kind}_{key}.npz")
     if os.path.exists(path):
@@ -178,7 +175,7 @@ def _cached(kind, spec, build, n):
 def aggregate(spec: AggregateSpec):
     """Dense polydisperse spherical aggregate at rest, centred at the origin."""
     spec.validate()
-    return _cached("aggregate", spec, _build_aggregate, spec.n)
+    return _cached("aggregate", spec, _build_aggregate)
 
 
 def _build_aggregate(spec: AggregateSpec):
@@ -190,7 +187,7 @@ def _build_aggregate(spec: AggregateSpec):
     R0 = float(np.max(np.linalg.norm(pos, axis=1)))
     m = float(sphere_mass(radii.mean(), spec.rho))
     p = _prep_params(radii, False, gamma_n=0.8 * 2 * math.sqrt(0.5 * m * spec.kn))
-    e = _builder(spec.n)(pos, radii, p, gravity=(0, 0, 0), track_energy=False)
+    e = _builder()(pos, radii, p, gravity=(0, 0, 0), track_energy=False)
     mass = e.mass[:, None]
     g0 = [2000.0]   # central acceleration, m/s2: fast collapse first, then gentle hold
     def central(eng):
@@ -217,7 +214,7 @@ def _build_aggregate(spec: AggregateSpec):
 def column(spec: ColumnSpec):
     """Column deposited in a box [0, L0] x [0, width_y) on a rough bed of fixed spheres."""
     spec.validate()
-    return _cached("column", spec, _build_column, spec.n)
+    return _cached("column", spec, _build_column)
 
 
 def rough_bed(length, width_y, d, x0=0.0):
@@ -246,7 +243,7 @@ def _build_column(spec: ColumnSpec):
     walls = Walls.from_list([((0, 0, 0), (1, 0, 0), (0, 0, 0)), ((L0, 0, 0), (-1, 0, 0), (0, 0, 0))])
     m = float(sphere_mass(radii.mean(), spec.rho))
     p = _prep_params(radii, True, gamma_n=0.8 * 2 * math.sqrt(0.5 * m * spec.kn))
-    e = _builder(spec.n)(allpos, allr, p, walls=walls, fixed=fixed, period_y=spec.width_y,
+    e = _builder()(allpos, allr, p, walls=walls, fixed=fixed, period_y=spec.width_y,
                         track_energy=False)
     # deposit at 100 g (10x faster; overlaps rho 100 g H d^2 / kn ~ 3e-5 d, negligible), then
     # let the column settle at 1 g
@@ -286,7 +283,7 @@ def relaxed(pk, params):
                                    else hashlib.sha1(np.ascontiguousarray(v).tobytes()).hexdigest()
                                    for k, v in pk.items()},
                         params=params.to_dict())
-    return _cached("relaxed", spec, lambda s: _build_relaxed(pk, params), len(pk["pos"]))
+    return _cached("relaxed", spec, lambda s: _build_relaxed(pk, params))
 
 
 def _build_relaxed(pk, params):
@@ -295,7 +292,7 @@ def _build_relaxed(pk, params):
     rep = critical_timesteps(pk["radii"], p.material, p.liquid, Numerics(),
                              p.liquid.delta0_rel * 2 * float(np.mean(pk["radii"])), False)
     p.numerics = Numerics(dt=min(8e-8, 0.5 * rep.critical))
-    e = _builder(len(pk["pos"]))(pk["pos"], pk["radii"], p, gravity=(0, 0, 0), track_energy=False)
+    e = _builder()(pk["pos"], pk["radii"], p, gravity=(0, 0, 0), track_energy=False)
     if e.bridges is not None:
         e.wet()
     # a fixed 3.2 ms: 16 drag times. A speed criterion would stop too early here, since the

@@ -1,18 +1,26 @@
 """Figures from a run directory (matplotlib, Agg): one idea per figure, units on every axis."""
 from __future__ import annotations
 
-import json
 import os
+
+import sys
 
 import matplotlib
 
-matplotlib.use("Agg")
+
+def headless():
+    """Draw to files (Agg), except inside a notebook, whose own inline backend then stays."""
+    if "ipykernel" not in sys.modules:
+        matplotlib.use("Agg")
+
+
+headless()
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
 from .measures import running_mean  # noqa: E402
+from .rundir import load_run  # noqa: E402
 
 
 def _save(fig, path):
@@ -28,9 +36,8 @@ def _label(meta):
 
 
 def plot_run(run_dir):
-    meta = json.load(open(os.path.join(run_dir, "params.json")))
-    ts = pd.read_csv(os.path.join(run_dir, "timeseries.csv"))
-    snaps = np.load(os.path.join(run_dir, "snapshots.npz"))
+    run = load_run(run_dir)
+    meta, ts, snaps = run.meta, run.timeseries, run.snapshots.npz
     scene = meta["scene"]
     if scene in ("compression", "impact"):
         fig, ax = plt.subplots(figsize=(6, 4))

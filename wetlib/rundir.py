@@ -149,3 +149,118 @@ def write_json(path, data):
     with open(tmp, "w") as f:
         json.dump(data, f, indent=2, sort_keys=True, default=_jsonable)
     os.replace(tmp, path)
+
+
+# ------------------------------------------------------------------------ reading a run
+# units of the time-series columns (SI); a prefix stands for its family (F_bottom_z: N)
+UNITS = {"time": "s", "step": "-", "volume": "m^3", "front": "m", "height": "m",
+         "runout": "(front - L0) / L0 (-)", "energy_budget_error": "of the energy moved (-)", "largest_fragment": "grains (-)"}
+UNIT_PREFIXES = (("sigma_", "Pa"), ("F_", "N"), ("E_", "J"), ("n_", "count"))
+
+
+def unit_of(column):
+    """The unit of a time-series column ('?' for a column this table does not know)."""
+    if column in UNITS:
+        return UNITS[column]
+    return next((u for p, u in UNIT_PREFIXES if column.startswith(p)), "?")
+
+
+class Snapshots:
+    """The grain snapshots of a run (snapshots.npz), read on first use.
+
+    `times` are the snapshot times (s); `frame(k)` is the k-th snapshot as a dict: pos (m),
+    vel (m/s), time (s), and where recorded the normal forces of its pairs (pair_i, pair_j,
+    pair_fn in N). `radii` (m) and `fixed` hold for every snapshot.
+    """
+
+    def __init__(self, path):
+        self.path = path
+        self._npz = None
+
+    @property
+    def npz(self):
+        if self._npz is None:
+            self._npz = np.load(self.path)
+        return self._npz
+
+    @property
+    def tags(self):
+        return sorted(k[len("pos_"):] for k in self.npz.files if k.startswith("pos_"))
+
+    @property
+    def times(self):
+        return np.array([float(self.npz[f"time_{t}"]) for t in self.tags])
+
+    @property
+    def radii(self):
+        return self.npz["radii"]
+
+    @property
+    def fixed(self):
+        return self.npz["fixed"]
+
+    def frame(self, k):
+        tag = self.tags[k]
+        out = {"pos": self.npz[f"pos_{tag}"], "vel": self.npz[f"vel_{tag}"],
+               "time": float(self.npz[f"time_{tag}"])}
+        for name in ("pair_i", "pair_j", "pair_fn"):
+            if f"{name}_{tag}" in self.npz.files:
+                out[name] = self.npz[f"{name}_{tag}"]
+        return out
+
+    def __len__(self):
+        return len(self.tags)
+
+
+class Run:
+    """One run directory, read back: `wetlib.load_run(path)`.
+
+    - `meta`: params.json whole (scene, backend, params, derived: lambda, d_rupt, critical dt,
+      versions, git commit); `params` is its parameter part, `derived` its derived quantities;
+    - `timeseries`: a pandas DataFrame, one row an output time; `units` (also in
+      `timeseries.attrs["units"]`) names each column's unit;
+    - `summary`: summary.json (peak stress, runout, bridges formed and ruptured, wall time ...);
+    - `snapshots`: the grain snapshots (`Snapshots`), read on first use;
+    - `vtk_files`: the ParaView snapshot files, in time order.
+    """
+
+    def __init__(self, path):
+        import pandas as pd
+        if not is_run_dir(path):
+            raise ParameterError(f"path = {path!r} is not a wetlib run directory (no params.json "
+                                 "written by wetlib, or files that are not a run's)")
+        self.path = os.path.abspath(path)
+        with open(os.path.join(path, "params.json")) as f:
+            self.meta = json.load(f)
+        self.summary = {}
+        if os.path.exists(os.path.join(path, "summary.json")):
+            with open(os.path.join(path, "summary.json")) as f:
+                self.summary = json.load(f)
+        self.timeseries = pd.read_csv(os.path.join(path, "timeseries.csv"))
+        self.units = {c: unit_of(c) for c in self.timeseries.columns}
+        self.timeseries.attrs["units"] = self.units
+        snap = os.path.join(path, "snapshots.npz")
+        self.snapshots = Snapshots(snap) if os.path.exists(snap) else None
+        vtk_dir = os.path.join(path, "vtk")
+        self.vtk_files = sorted(os.path.join(vtk_dir, n) for n in os.listdir(vtk_dir)) \
+            if os.path.isdir(vtk_dir) else []
+
+    scene = property(lambda self: self.meta["scene"])
+    backend = property(lambda self: self.meta["backend"])
+    params = property(lambda self: self.meta["params"])
+    derived = property(lambda self: self.meta.get("derived", {}))
+
+    @property
+    def label(self):
+        """The run's liquid and engine in words, for legends."""
+        liq = self.params["liquid"]
+        return f"gamma_s = {liq['gamma_s']:g} N/m, eta = {liq['eta']:g} Pa s ({self.backend})"
+
+    def __repr__(self):
+        return (f"Run({self.path!r}: {self.scene} on {self.backend}, {len(self.timeseries)} rows, "
+                f"{len(self.snapshots) if self.snapshots else 0} snapshots)")
+
+
+def load_run(path) -> Run:
+    """A finished run directory, read back (see `Run`)."""
+    return Run(path)

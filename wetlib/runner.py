@@ -270,6 +270,7 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
     tmp = rundir.make_tmp(out_dir)
     try:
         meta = {"scene": spec.name, "backend": backend, "params": spec.params.to_dict(),
+                "scene_arguments": spec.arguments,
                 "derived": derived_quantities(spec, be), "versions": versions(backend),
                 "git_commit": git_commit(), "command": portable_command(argv or sys.argv),
                 "steps_per_output": k_out, "n_steps": total}
@@ -377,9 +378,9 @@ def summarize(spec: SceneSpec, rows):
         after = np.nonzero((np.arange(len(s)) > k) & (s < 0.5 * s[k]))[0]
         out["time_to_failure"] = float(t[after[0]]) if len(after) and s[k] > 0 else None
     nb = [r.get("n_bridges", 0) for r in rows]
-    # formed and ruptured separately: their difference alone (bridges_lost) hides both
+    # formed and ruptured separately: a net change (initial - final) would hide both, and
+    # read as a negative loss where bridges were gained
     out.update({"bridges_initial": int(nb[0]), "bridges_final": int(nb[-1]),
-                "bridges_lost": int(nb[0] - nb[-1]),
                 "bridges_formed": int(rows[-1].get("bridges_formed", 0) - rows[0].get("bridges_formed", 0)),
                 "bridges_ruptured": int(rows[-1].get("bridges_ruptured", 0)
                                         - rows[0].get("bridges_ruptured", 0))})

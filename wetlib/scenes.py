@@ -43,6 +43,7 @@ class SceneSpec:
     focus_time: float = None            # a snapshot is taken here too (force-chain picture)
     wall_ramp_time: float = 0.0         # moving walls reach their speed linearly over this time
     info: dict = field(default_factory=dict)   # scene-level derived numbers for params.json
+    arguments: dict = field(default_factory=dict)   # what the scene was built from (n, seed, speed, ...)
     # the scene's own measures: (spec, frame) -> dict per output row, (spec, rows) -> dict
     # for the summary; the runner knows no scene by name
     row_measures: tuple = ()
@@ -236,4 +237,22 @@ def _aggregate_info(pk, params: Params, D):
             "rumpf_stress": phi * Z * F_max / (math.pi * d ** 2), "n_primary": int(len(pk["radii"]))}
 
 
+def _recording_arguments(scene):
+    """The scene function, recording its arguments (defaults filled in) on the spec, so that
+    every run's params.json says what it was built from."""
+    import functools
+    import inspect
+    sig = inspect.signature(scene)
+
+    @functools.wraps(scene)
+    def build(params, *args, **kw):
+        bound = sig.bind(params, *args, **kw)
+        bound.apply_defaults()
+        spec = scene(params, *args, **kw)
+        spec.arguments = {k: v for k, v in bound.arguments.items() if k != "params"}
+        return spec
+    return build
+
+
+compression, impact, column = map(_recording_arguments, (compression, impact, column))
 SCENES = {"compression": compression, "impact": impact, "column": column}

@@ -43,6 +43,10 @@ STUDIES = {
                  (dict(dt=1.5e-7, bridge_every=10), dict(dt=1.5e-7))),
 }
 LIQUID_KEYS = {"gamma_s", "eta"}
+# The engine of every row that pins none: the cheapest at the studies' accuracy in the
+# work-precision study (README, "Error against run time"). Each table keeps twin rows pinned
+# to YADE and to the reference (`backend_override`), drawn and differenced against it.
+DEFAULT_BACKEND = "fast"
 
 
 def out_dir(name, quick):
@@ -230,15 +234,15 @@ def run(name, rid, backend, quick):
 
 # ------------------------------------------------------------------ figures and tables
 def _load(name, quick):
-    import pandas as pd
+    """The finished rows of a study: its row definition, and the run read back (load_run)."""
+    from .rundir import load_run
     base = out_dir(name, quick)
     runs = {}
     for rid, row in read_rows(name, quick).items():
         d = os.path.join(base, rid)
         if os.path.exists(os.path.join(d, "summary.json")):
-            runs[rid] = dict(row=row, summary=json.load(open(os.path.join(d, "summary.json"))),
-                             meta=json.load(open(os.path.join(d, "params.json"))),
-                             ts=pd.read_csv(os.path.join(d, "timeseries.csv")))
+            run = load_run(d)
+            runs[rid] = dict(row=row, summary=run.summary, meta=run.meta, ts=run.timeseries, run=run)
     return base, runs
 
 
@@ -249,7 +253,7 @@ def _smooth(y):
 
 def _table(base, name, runs, extra=None):
     keys = ["peak_sigma_zz", "plateau_sigma_zz", "time_to_failure", "bridges_initial",
-            "bridges_lost", "bridges_formed", "bridges_ruptured", "final_runout",
+            "bridges_final", "bridges_formed", "bridges_ruptured", "final_runout",
             "final_height_over_H0", "peak_E_cx_over_Ep0", "peak_E_cz_over_Ep0",
             "final_E_k_over_Ep0", "final_n_off_bed", "final_n_fragments", "wall_s"]
     rows = []
@@ -278,9 +282,7 @@ def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time
     ids = [rid for rid in ids if rid in runs]
     if not ids:          # none of its rows has run yet: no empty figure
         return
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import plt
     fig, ax = plt.subplots(figsize=(6, 4))
     for rid in ids:
         ts = runs[rid]["ts"]
@@ -305,15 +307,28 @@ def _liquid_label(liquid):
     return ", ".join(parts) or "water (default liquid)"
 
 
-def _backend_pair(runs, twin, ref, col):
-    """Relative L2 difference of a curve between the YADE row and its reference twin."""
+def _engine_twins(base, name, runs, col, ylabel, **curve_kw):
+    """Each row pinned to another engine (`backend_override`) against its twin on the study's
+    engine (the same id without its last `_suffix`): the relative L2 difference of one curve,
+    for the summary table, and one figure of the twins side by side."""
     import numpy as np
-    if twin not in runs or ref not in runs:
-        return None
-    a, b = runs[twin]["ts"], runs[ref]["ts"]
-    n = min(len(a), len(b))
-    ya, yb = _smooth(a[col][:n]), _smooth(b[col][:n])
-    return float(np.linalg.norm(ya - yb) / max(np.linalg.norm(yb), 1e-300))
+    extra, groups = {}, {}
+    for rid, r in runs.items():
+        twin = rid.rsplit("_", 1)[0]
+        if r["row"]["backend"] and twin in runs and runs[twin]["row"]["backend"] is None:
+            a, b = runs[twin]["ts"], r["ts"]
+            n = min(len(a), len(b))
+            ya, yb = _smooth(a[col][:n]), _smooth(b[col][:n])
+            diff = float(np.linalg.norm(yb - ya) / max(np.linalg.norm(ya), 1e-300))
+            extra[rid] = {"twin": twin, "rel_L2_vs_twin": diff}
+            groups.setdefault(twin, []).append(rid)
+    for twin, ids in groups.items():
+        diffs = ", ".join(f"{runs[r]['meta']['backend']} {extra[r]['rel_L2_vs_twin']:.2%}" for r in ids)
+        fname = f"{name}_backends.png" if len(groups) == 1 else f"{name}_backends_{twin}.png"
+        _curves(base, fname, runs, [twin] + ids, col, ylabel,
+                f"{_liquid_label(runs[twin]['row']['liquid'])}: engines side by side; "
+                f"rel. L2 difference to {runs[twin]['meta']['backend']}: {diffs}", **curve_kw)
+    return extra
 
 
 def figure(name, quick):
@@ -339,11 +354,7 @@ def figure(name, quick):
                               "plateau_over_rumpf": s["plateau_sigma_zz"] / sr,
                               "excess_peak_over_rumpf": (s["peak_sigma_zz"] - dry_peak) / sr}
         _rumpf_plot(base, runs, ids, dry_peak)
-        diff = _backend_pair(runs, "g072", "g072_ref", "sigma_zz")
-        if diff is not None:
-            extra.setdefault("g072_ref", {})["rel_L2_vs_twin"] = diff
-            _curves(base, "compression_backends.png", runs, ["g072", "g072_ref"], "sigma_zz",
-                    "sigma_zz (Pa), running mean", f"YADE vs reference, water: rel. L2 difference {diff:.2%}")
+        extra.update(_engine_twins(base, name, runs, "sigma_zz", "sigma_zz (Pa), running mean"))
         _table(base, name, runs, extra)
     elif name == "impact":
         ids = [r for r in ("dry_v1", "g010_v1", "g025_v1", "g050_v1", "g072_v1") if r in gam]
@@ -361,10 +372,7 @@ def figure(name, quick):
                 label=lambda r: f"v = {speed(r):g} m/s ({r['meta']['backend']})",
                 xfun=lambda ts, r: ts["time"] * speed(r) / r["meta"]["derived"]["scene"]["diameter"],
                 xlabel="time x v / D (-)")
-        extra = {}
-        diff = _backend_pair(runs, "g072_v1", "g072_v1_ref", "sigma_zz")
-        if diff is not None:
-            extra["g072_v1_ref"] = {"rel_L2_vs_twin": diff}
+        extra = _engine_twins(base, name, runs, "sigma_zz", "sigma_zz (Pa), running mean")
         _table(base, name, runs, extra)
     elif name == "collapse":
         from .params import Liquid
@@ -383,13 +391,8 @@ def figure(name, quick):
         _lube_plot(base, runs)
         _write_lube_table(base, runs)
         _cohesion_plot(base, {quick: runs, not quick: _load(name, not quick)[1]})
-        extra = {}
-        diff = _backend_pair(runs, "dry_a2_yade", "dry_a2_ref", "E_cx")
-        if diff is not None:
-            extra["dry_a2_ref"] = {"rel_L2_vs_twin": diff}
-            _curves(base, "collapse_backends.png", runs, ["dry_a2_yade", "dry_a2_ref"], "E_cx",
-                    "E_cx / E_p0 (-)", f"dry column, YADE vs reference: rel. L2 difference {diff:.2%}",
-                    xscale=1, xlabel="time (s)", norm=ep0)
+        extra = _engine_twins(base, name, runs, "E_cx", "E_cx / E_p0 (-)", xscale=1,
+                              xlabel="time (s)", norm=ep0)
         _table(base, name, runs, extra)
     print(f"figures and tables in {base}")
     return 0
@@ -397,9 +400,7 @@ def figure(name, quick):
 
 def _rumpf_plot(base, runs, ids, dry_peak):
     """Peak stress against surface tension beside Rumpf's estimate (plus the dry peak)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import plt
     g = [runs[r]["row"]["liquid"].get("gamma_s", 0.072) for r in ids]
     peak = [runs[r]["summary"]["peak_sigma_zz"] for r in ids]
     sr = [runs[r]["meta"]["derived"]["scene"]["rumpf_stress"] for r in ids]
@@ -447,9 +448,7 @@ def lube_comparison(runs):
 def _lube_plot(base, runs):
     """Dry runout against aspect ratio beside Lube et al. (2005), both published branches."""
     import numpy as np
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import plt
     from .laws import LUBE_2005 as L, lube_runout
     sel, pts = _dry_runouts(runs)
     if len(pts) < 2:
@@ -508,9 +507,7 @@ def _cohesion_plot(base, runs_by_quick):
     H0 / l orders them, the size dependence is this one number."""
     import math
     import numpy as np
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import plt
     fig, ax = plt.subplots(figsize=(5.5, 4))
     drawn = False
     for quick, runs in sorted(runs_by_quick.items()):
@@ -557,7 +554,7 @@ def main(argv=None):
     ap.add_argument("name", choices=sorted(STUDIES))
     ap.add_argument("row", nargs="?")
     from . import backends
-    ap.add_argument("--backend", default="yade", choices=backends.names())
+    ap.add_argument("--backend", default=DEFAULT_BACKEND, choices=backends.names())
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--stale", action="store_true", help="todo: re-run stale rows too")
     ap.add_argument("--threads", type=int, default=1,

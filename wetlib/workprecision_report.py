@@ -159,9 +159,7 @@ LINE_STYLE = {"reference, dt sweep": "o-", "YADE k = 1, dt sweep": "s-", "YADE d
 def plot_scene(out, name, case, df, floors, p, t_win):
     """Two panels, one idea: error against wall time, for the curve over the deterministic
     window and for the paper's scalar, each with its chaotic floor."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import plt
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
     ylabel = {"sigma_zz": "sigma_zz(t)", "E_cx_over_Ep0": "E_cx(t) / E_p0"}[case.curve]
     panels = [("window", f"rel. L2 error of {ylabel}, t < {t_win * 1e3:.3g} ms (-)"),
@@ -195,9 +193,7 @@ def plot_scene(out, name, case, df, floors, p, t_win):
 
 
 def plot_convergence(out):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import plt
     fig, ax = plt.subplots(figsize=(6.0, 4.4))
     for i, name in enumerate(CASES):
         if CASES[name].k_only or not os.path.exists(os.path.join(out, f"wp_{name}.csv")):
