@@ -21,6 +21,7 @@ help:
 	@echo "make -j2 workprecision / make stability - error against run time; stiff and extreme cases"
 	@echo "make setup  - install YADE and the Python packages from Debian (idempotent)"
 	@echo "make -j2 study-compression|study-impact|study-collapse [QUICK=1] [BACKEND=fast|yade|reference] [THREADS=n]"
+	@echo "make slurm-compression|slurm-impact|slurm-collapse [QUICK=1] [PARTITION=p] [ACCOUNT=a] [DRY_RUN=1] - the same rows on Slurm"
 
 # Idempotent: installs only what dpkg does not already report as installed.
 setup: $(STAMP)
@@ -37,7 +38,7 @@ $(STAMP):
 
 test: setup
 	@$(PY) -m wetlib.fast
-	$(PY) -m pytest -q -n 2 tests
+	$(PY) -m pytest -q -n 2 --dist loadgroup tests
 
 demo: setup
 	$(PY) -m wetlib demo --out results/demo
@@ -106,6 +107,12 @@ endef
 $(foreach s,$(STUDIES),$(eval $(call STUDY_template,$(s))))
 
 studies: $(addprefix study-,$(STUDIES))
+
+# On a Slurm cluster: the rows not done as job arrays (python3 -m wetlib.study submit; README,
+# "Running on a cluster"). PARTITION=, ACCOUNT=, DRY_RUN=1 prints the scripts only.
+slurm-%: | $(STAMP)
+	$(PY) -m wetlib.study submit $* $(QFLAG) --backend $(BACKEND) --threads $(THREADS) \
+	  $(if $(PARTITION),--partition $(PARTITION),) $(if $(ACCOUNT),--account $(ACCOUNT),) $(if $(filter 1,$(DRY_RUN)),--dry-run,)
 
 # done, stale (with what changed) or missing, for every row of every study
 study-status:

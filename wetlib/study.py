@@ -49,8 +49,15 @@ LIQUID_KEYS = {"gamma_s", "eta"}
 DEFAULT_BACKEND = "fast"
 
 
+def tables_dir():
+    """Where the study tables are: studies/, or $WETLIB_STUDY_TABLES (the Slurm test's own)."""
+    return os.environ.get("WETLIB_STUDY_TABLES") or os.path.join(ROOT, "studies")
+
+
 def out_dir(name, quick):
-    return os.path.join(ROOT, "results", "studies_quick" if quick else "studies", name)
+    """A study's row directories: results/studies[_quick]/NAME, under $WETLIB_RESULTS if set."""
+    base = os.environ.get("WETLIB_RESULTS") or os.path.join(ROOT, "results")
+    return os.path.join(base, "studies_quick" if quick else "studies", name)
 
 
 ROW_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,79}$")
@@ -72,7 +79,7 @@ def read_rows(name, quick):
     scene_keys = set(inspect.signature(scenes.SCENES[scene]).parameters) - {"params"}
     allowed = ROW_KEYS | LIQUID_KEYS | scene_keys
     rows = {}
-    with open(os.path.join(ROOT, "studies", f"{name}.csv"), newline="") as f:
+    with open(os.path.join(tables_dir(), f"{name}.csv"), newline="") as f:
         reader = csv.DictReader(f)
         unknown = set(reader.fieldnames or ()) - allowed
         if unknown:
@@ -550,7 +557,7 @@ def _cohesion_plot(base, runs_by_quick):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python3 -m wetlib.study", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("cmd", choices=["todo", "status", "run", "figure"])
+    ap.add_argument("cmd", choices=["todo", "status", "run", "figure", "submit"])
     ap.add_argument("name", choices=sorted(STUDIES))
     ap.add_argument("row", nargs="?")
     from . import backends
@@ -558,14 +565,22 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--stale", action="store_true", help="todo: re-run stale rows too")
     ap.add_argument("--threads", type=int, default=1,
-                    help="run: the fast engine's threads (same result for every count)")
+                    help="run, submit: the fast engine's threads (same result for every count)")
+    ap.add_argument("--partition", help="submit: the Slurm partition")
+    ap.add_argument("--account", help="submit: the Slurm account")
+    ap.add_argument("--dry-run", action="store_true", help="submit: print the scripts only")
     a = ap.parse_args(argv)
     try:
         if a.cmd == "todo":
             print(" ".join(todo(a.name, a.quick, a.backend, a.stale)))
             return 0
-        if a.cmd == "status":
-            status(a.name, a.quick, a.backend)
+        if a.cmd == "status":            # make's view, plus Slurm's where rows were submitted
+            from .slurm import status as slurm_status
+            slurm_status(a.name, a.quick, a.backend)
+            return 0
+        if a.cmd == "submit":
+            from .slurm import submit
+            submit(a.name, a.quick, a.backend, a.threads, a.partition, a.account, a.dry_run)
             return 0
         if a.cmd == "run":
             if not a.row:
