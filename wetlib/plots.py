@@ -52,13 +52,16 @@ def plot_run(run_dir):
             col = f"sigma_zz_{part}"
             if col in ts and np.any(ts[col] != 0):
                 ax.plot(t_ms, smooth(ts[col]), style, label=f"{part} (running mean)")
-        sm = smooth(ts["sigma_zz"])
-        lo = min(0.0, float(np.nanmin([smooth(ts[c]).min() for c in ts if c.startswith("sigma_zz")])))
-        ax.set_ylim(1.2 * lo, 1.3 * float(sm.max()) if sm.max() > 0 else None)
+        # the running means set the range (the raw samples' spikes may leave it), with room
+        # above for the legend
+        means = [smooth(ts[c]) for c in ts if c.startswith("sigma_zz")]
+        lo = min(0.0, float(np.nanmin([m.min() for m in means])))
+        hi = float(np.nanmax([m.max() for m in means]))
+        ax.set_ylim(1.2 * lo, 1.45 * hi if hi > 0 else None)
         ax.set_xlabel("time (ms)")
         ax.set_ylabel("mean vertical stress sigma_zz (Pa)")
         ax.set_title(f"{scene}: {_label(meta)}", fontsize=9)
-        ax.legend()
+        ax.legend(fontsize=7, ncol=2, loc="upper right")
         _save(fig, os.path.join(run_dir, "stress.png"))
         force_chains(run_dir, meta, snaps)
     if scene == "column":
