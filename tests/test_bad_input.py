@@ -250,3 +250,24 @@ def test_a_yade_script_runs_without_the_launcher_too(tmp_path):
     r = subprocess.run([PY, os.path.join(ROOT, "yade_scripts", "column.py"), "--help"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "--aspect" in r.stdout
+
+
+def test_an_interpreter_without_the_packages_gets_one_line_naming_the_right_one(tmp_path):
+    """`-S` leaves Debian's dist-packages off the path: an interpreter without numpy & co."""
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    r = subprocess.run([sys.executable, "-S", "-c", f"import sys; sys.path.insert(0, {root!r}); import wetlib"],
+                       capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "/usr/bin/python3" in lines[0] and "numpy" in lines[0], r.stderr
+
+
+def test_wetdem_runs_wetlib_on_debians_python_from_anywhere(tmp_path):
+    import subprocess
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PATH="/nonexistent:/bin")        # no python3 on PATH at all
+    r = subprocess.run([os.path.join(root, "wetdem"), "run", "impact", "--help"], capture_output=True,
+                       text=True, timeout=120, cwd=tmp_path, env=env)
+    assert r.returncode == 0 and "--speed" in r.stdout, r.stderr

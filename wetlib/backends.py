@@ -103,6 +103,12 @@ def available():
     return [n for n, e in REGISTRY.items() if e.available()]
 
 
+def default():
+    """The engine a run takes unless told: the compiled one, the reference where numba is
+    missing (both validated against each other to round-off)."""
+    return "fast" if REGISTRY["fast"].available() else "reference"
+
+
 def info(name) -> EngineInfo:
     if name not in REGISTRY:
         raise Unsupported(f"backend = {name!r}: allowed values are {', '.join(map(repr, REGISTRY))}")

@@ -36,18 +36,25 @@ PARAM_FLAGS = [
     ("--skin-rel", Numerics, "skin_rel", float, "-", "Verlet skin / mean diameter"),
 ]
 
+# (flag, argument, type, unit, help); the defaults are the scene functions' own
 SCENE_FLAGS = {
-    "compression": [("--wall-speed", "wall_speed", float, "m/s", 0.05, "top plate speed"),
-                    ("--strain", "strain", float, "-", 0.3, "final strain of the aggregate"),
-                    ("--gravity", "gravity", float, "m/s2", 0.0, "gravity (off: Bond number ~17)"),
-                    ("--ramp", "ramp", float, "-", 0.05, "fraction of the run over which the plate accelerates")],
-    "impact": [("--speed", "speed", float, "m/s", 1.0, "initial downward speed"),
-               ("--duration", "duration", float, "s", None, "simulated time (default: fall + 2 D/v)")],
-    "column": [("--aspect", "aspect", float, "-", 2.0, "column aspect ratio H0/L0 aimed at"),
-               ("--width-y", "width_y", float, "m", 5e-3, "periodic width along y"),
-               ("--duration", "duration", float, "s", None, "simulated time (default 4 sqrt(H0/g))")],
+    "compression": [("--wall-speed", "wall_speed", float, "m/s", "top plate speed"),
+                    ("--strain", "strain", float, "-", "final strain of the aggregate"),
+                    ("--gravity", "gravity", float, "m/s2", "gravity (off: Bond number ~17)"),
+                    ("--ramp", "ramp", float, "-", "fraction of the run over which the plate accelerates")],
+    "impact": [("--speed", "speed", float, "m/s", "initial downward speed"),
+               ("--duration", "duration", float, "s", "simulated time (default: fall + 2 D/v)")],
+    "column": [("--aspect", "aspect", float, "-", "column aspect ratio H0/L0 aimed at"),
+               ("--width-y", "width_y", float, "m", "periodic width along y"),
+               ("--duration", "duration", float, "s", "simulated time (default 4 sqrt(H0/g))")],
 }
-DEFAULT_N = {"compression": 150, "impact": 150, "column": 600}
+
+
+def scene_default(scene, name):
+    """A scene argument's default, read from the scene function (written there only)."""
+    import inspect
+    from . import scenes
+    return inspect.signature(scenes.SCENES[scene]).parameters[name].default
 
 
 def _defaults(cls):
@@ -90,11 +97,12 @@ def build_parser():
     rsub = run.add_subparsers(dest="scene", required=True)
     for scene, flags in SCENE_FLAGS.items():
         sp = rsub.add_parser(scene, help=f"{scene} scene")
-        sp.add_argument("--backend", choices=backends.names(), default="reference",
-                        help="engine (default reference)")
+        sp.add_argument("--backend", choices=backends.names(), default=backends.default(),
+                        help=f"engine (default {backends.default()}: the fastest validated one here)")
         sp.add_argument("--out", required=True, help="run directory (written atomically)")
-        sp.add_argument("--n", type=int, default=DEFAULT_N[scene],
-                        help=f"number of primary particles (default {DEFAULT_N[scene]})")
+        n_default = scene_default(scene, "n")
+        sp.add_argument("--n", type=int, default=n_default,
+                        help=f"number of primary particles (default {n_default})")
         sp.add_argument("--seed", type=int, default=0, help="packing seed (default 0)")
         sp.add_argument("--output-dt", type=float, default=None,
                         help="time between output rows [s] (default: the scene's)")
@@ -104,14 +112,15 @@ def build_parser():
                         help="fast engine: threads of its compiled loops; the result is bitwise "
                              "the same for every count (default 1)")
         g = sp.add_argument_group("scene")
-        for flag, name, typ, unit, default, text in flags:
+        for flag, name, typ, unit, text in flags:
+            default = scene_default(scene, name)
             g.add_argument(flag, dest=f"s_{name}", type=typ, default=default,
                            help=f"{text} [{unit}] (default {default})")
         add_param_flags(sp)
     demo = sub.add_parser("demo", help="one small run of each scene, with pictures")
     demo.add_argument("--out", default="results/demo")
-    demo.add_argument("--backend", choices=backends.names(), default=None,
-                      help="default: the fast engine (the reference where numba is missing)")
+    demo.add_argument("--backend", choices=backends.names(), default=backends.default(),
+                      help=f"engine (default {backends.default()}: the fastest validated one here)")
     plot = sub.add_parser("plot", help="draw the figures of a run directory")
     plot.add_argument("run_dir")
     bench = sub.add_parser("bench", help="throughput of every engine and its peers, side by side")

@@ -22,12 +22,11 @@ DEMO = [
     ("impact", 0.072, 8e-8, dict(n=100, speed=1.0)),
     ("column", 0.01, 1.5e-7, dict(n=200, aspect=2.0, duration_factor=8.0)),
 ]
-DEMO_BACKEND = "fast"      # the fastest engine; validated against the reference to round-off
 
 
 def demo(out, backend=None):
     from . import backends
-    backend = backend or (DEMO_BACKEND if DEMO_BACKEND in backends.available() else "reference")
+    backend = backend or backends.default()
     t0 = time.time()
     for scene, gamma_s, dt, kw in DEMO:
         params = Params(liquid=Liquid(gamma_s=gamma_s), numerics=Numerics(dt=dt))
