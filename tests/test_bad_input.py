@@ -75,7 +75,7 @@ CLI_CASES = [
     (["run", "impact", "--out", "{s}/good", "--speed", "-1"] + FAST, "speed"),
     (["run", "impact", "--out", "{s}/good", "--backend", "fast", "--threads", "0"] + FAST, "threads"),
     (["run", "impact", "--out", "{s}/good", "--backend", "fast", "--threads", "99"] + FAST, "threads"),
-    (["run", "impact", "--out", "{s}/good", "--threads", "2"] + FAST, "threads"),
+    (["run", "impact", "--out", "{s}/good", "--backend", "reference", "--threads", "2"] + FAST, "threads"),
     (["run", "impact", "--out", "{s}/good", "--backend", "fast", "--bridge-every", "5"] + FAST,
      "bridge_every"),
     (["run", "impact", "--out", "{s}/good", "--duration", "0"] + FAST, "duration"),
