@@ -39,7 +39,9 @@ def plot_run(run_dir):
     run = load_run(run_dir)
     meta, ts, snaps = run.meta, run.timeseries, run.snapshots.npz
     scene = meta["scene"]
-    if scene in ("compression", "impact"):
+    # the figures follow what the run measured, not the scene's name: a stress history where
+    # there is a stress (aggregates), a collapse where there is a runout (columns)
+    if "sigma_zz" in ts:
         fig, ax = plt.subplots(figsize=(6, 4))
         t_ms = ts["time"] * 1e3
         # instantaneous samples carry grain-scale spikes: show them faintly, and a running
@@ -64,7 +66,7 @@ def plot_run(run_dir):
         ax.legend(fontsize=7, ncol=2, loc="upper right")
         _save(fig, os.path.join(run_dir, "stress.png"))
         force_chains(run_dir, meta, snaps)
-    if scene == "column":
+    if "runout" in ts:
         fig, ax = plt.subplots(figsize=(6, 4))
         Ep0 = ts["E_p"].iloc[0]
         ax.plot(ts["time"], ts["E_cx"] / Ep0, label="E_cx / E_p0 (horizontal)")
