@@ -154,7 +154,9 @@ def write_json(path, data):
 # ------------------------------------------------------------------------ reading a run
 # units of the time-series columns (SI); a prefix stands for its family (F_bottom_z: N)
 UNITS = {"time": "s", "step": "-", "volume": "m^3", "front": "m", "height": "m",
-         "runout": "(front - L0) / L0 (-)", "energy_budget_error": "of the energy moved (-)", "largest_fragment": "grains (-)"}
+         "runout": "(front - L0) / L0 (-)", "energy_budget_error": "of the energy moved (-)",
+         "largest_fragment": "share of the grains (-)", "bridges_formed": "count (cumulative)",
+         "bridges_ruptured": "count (cumulative)"}
 UNIT_PREFIXES = (("sigma_", "Pa"), ("F_", "N"), ("E_", "J"), ("n_", "count"))
 
 

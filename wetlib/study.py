@@ -1,14 +1,16 @@
 """Parameter sweeps: studies/<name>.csv holds one row a run; the Makefile makes one target a
 row that is not done.
 
-    python3 -m wetlib.study status NAME [--quick] [--backend B]   # done, stale (why), missing
+    python3 -m wetlib.study status NAME [--quick] [--backend B]   # done, stale (why), missing;
+                                                                  # running, pending, failed on Slurm
     python3 -m wetlib.study todo NAME [--quick] [--backend B] [--stale]   # the rows to run
     python3 -m wetlib.study run NAME ID [--backend B] [--quick]
     python3 -m wetlib.study figure NAME [--quick]
+    python3 -m wetlib.study submit NAME [--quick] [--partition P] [--dry-run]   # Slurm (slurm.py)
 
 A row is done when its summary.json records row_hash(row, backend): decided by content, never
 by file times. Empty cells take the study's defaults; `backend_override` pins a row to one
-backend (the cross-backend rows).
+backend (the twin rows); the others run on DEFAULT_BACKEND unless --backend says otherwise.
 """
 from __future__ import annotations
 
