@@ -363,6 +363,8 @@ def figure(name, quick):
                               "plateau_over_rumpf": s["plateau_sigma_zz"] / sr,
                               "excess_peak_over_rumpf": (s["peak_sigma_zz"] - dry_peak) / sr}
         _rumpf_plot(base, runs, ids, dry_peak)
+        _ensemble(base, name, runs, "peak_sigma_zz", "peak sigma_zz (Pa), running mean",
+                  "compression: peak stress over packings (seeds)")
         extra.update(_engine_twins(base, name, runs, "sigma_zz", "sigma_zz (Pa), running mean"))
         _table(base, name, runs, extra)
     elif name == "impact":
@@ -382,6 +384,8 @@ def figure(name, quick):
                 xfun=lambda ts, r: ts["time"] * speed(r) / r["meta"]["derived"]["scene"]["diameter"],
                 xlabel="time x v / D (-)")
         extra = _engine_twins(base, name, runs, "sigma_zz", "sigma_zz (Pa), running mean")
+        _ensemble(base, name, runs, "peak_sigma_zz", "peak sigma_zz (Pa), running mean",
+                  "impact at 1 m/s: peak stress over packings (seeds)")
         _table(base, name, runs, extra)
     elif name == "collapse":
         from .params import Liquid
@@ -405,6 +409,47 @@ def figure(name, quick):
         _table(base, name, runs, extra)
     print(f"figures and tables in {base}")
     return 0
+
+
+def _ensemble(base, name, runs, measure, ylabel, title):
+    """Rows that differ by their packing's seed only (same liquid, same scene arguments, the
+    study's engine): the mean, spread and range of one summary measure, as a table
+    (<name>_ensemble.csv) and against gamma_s with error bars (one standard deviation)."""
+    import numpy as np
+    import pandas as pd
+    groups = {}
+    for rid, r in runs.items():
+        if r["row"]["backend"] is not None or measure not in r["summary"]:
+            continue
+        kw = {k: v for k, v in r["row"]["scene_kwargs"].items() if k != "seed"}
+        key = json.dumps({"liquid": r["row"]["liquid"], "scene": kw}, sort_keys=True)
+        groups.setdefault(key, []).append(rid)
+    rows = []
+    for key, ids in groups.items():
+        if len(ids) < 2:
+            continue
+        y = np.array([runs[r]["summary"][measure] for r in ids])
+        liq = runs[ids[0]]["row"]["liquid"]
+        rows.append({"gamma_s": liq.get("gamma_s", 0.072), "liquid": _liquid_label(liq),
+                     "rows": " ".join(ids), "n_packings": len(ids), f"{measure}_mean": y.mean(),
+                     f"{measure}_std": y.std(ddof=1), f"{measure}_min": y.min(), f"{measure}_max": y.max(),
+                     "rel_spread": y.std(ddof=1) / abs(y.mean()) if y.mean() else np.nan})
+    if not rows:
+        return
+    df = pd.DataFrame(rows).sort_values("gamma_s")
+    path = os.path.join(base, f"{name}_ensemble.csv")
+    df.to_csv(path + ".tmp", index=False)
+    os.replace(path + ".tmp", path)
+    from .plots import plt
+    fig, ax = plt.subplots(figsize=(5, 4))
+    lo, hi = int(df["n_packings"].min()), int(df["n_packings"].max())
+    ax.errorbar(df["gamma_s"], df[f"{measure}_mean"], yerr=df[f"{measure}_std"], fmt="o-", capsize=4,
+                label=f"mean +- 1 std over {lo if lo == hi else f'{lo}-{hi}'} packings (seeds)")
+    ax.set_xlabel("surface tension gamma_s (N/m)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    _save(fig, os.path.join(base, f"{name}_ensemble.png"))
 
 
 def _rumpf_plot(base, runs, ids, dry_peak):
