@@ -92,3 +92,24 @@ def test_packing_cache_key_covers_every_module_on_its_path(tmp_path):
         after = packing._code_hash(str(here))
         assert after != before, name
         before = after
+
+
+def test_ensemble_groups_rows_that_differ_by_seed_only(tmp_path):
+    """Mean and sample std of the peak over seeds; a pinned twin, another engine's (stale)
+    row and a row of another speed stay out of the group."""
+    import pandas as pd
+    from wetlib import study
+
+    def run(peak, seed=0, backend=None, engine="fast", speed=1.0):
+        kw = {"n": 100, "speed": speed} | ({"seed": seed} if seed else {})
+        return {"row": {"liquid": {"gamma_s": 0.072}, "scene_kwargs": kw, "backend": backend},
+                "summary": {"peak_sigma_zz": peak, "row_stamp": {"model_version": "2"}},
+                "meta": {"backend": engine}}
+    runs = {"g": run(100.0), "g_s1": run(110.0, 1), "g_s2": run(120.0, 2),
+            "g_ref": run(1e6, backend="reference", engine="reference"),
+            "g_s3": run(1e6, 3, engine="yade"), "g_v2": run(1e6, speed=2.0)}
+    study._ensemble(str(tmp_path), "impact", runs, "peak_sigma_zz", "peak (Pa)", "t")
+    df = pd.read_csv(tmp_path / "impact_ensemble.csv")
+    assert len(df) == 1 and df.n_packings[0] == 3 and df.rows[0] == "g g_s1 g_s2"
+    assert df.peak_sigma_zz_mean[0] == 110.0 and abs(df.peak_sigma_zz_std[0] - 10.0) < 1e-12
+    assert (tmp_path / "impact_ensemble.png").exists()

@@ -422,7 +422,10 @@ def _ensemble(base, name, runs, measure, ylabel, title):
         if r["row"]["backend"] is not None or measure not in r["summary"]:
             continue
         kw = {k: v for k, v in r["row"]["scene_kwargs"].items() if k != "seed"}
-        key = json.dumps({"liquid": r["row"]["liquid"], "scene": kw}, sort_keys=True)
+        # never mix engines or model versions (a stale row run on another engine stays apart)
+        stamp = r["summary"].get("row_stamp", {})
+        key = json.dumps({"liquid": r["row"]["liquid"], "scene": kw, "engine": r["meta"]["backend"],
+                          "model": stamp.get("model_version")}, sort_keys=True)
         groups.setdefault(key, []).append(rid)
     rows = []
     for key, ids in groups.items():
