@@ -3,8 +3,8 @@
 A QUICK study of tiny rows (20-grain impacts) in a temporary table and results folder is
 submitted, run and checked: every row's summary.json, the figures redrawn by the dependent
 job, and a second submission that submits nothing. Then a row with a bad parameter (a grain
-count the scene refuses at run time) shows as failed, with its message, and the other rows
-are untouched. Skips only where it cannot become root to install and start Slurm.
+count its scene refuses, found when its cost is estimated at submit time) shows as failed,
+with its message, and the other rows run to done. Skips only where it cannot become root to install and start Slurm.
 """
 import os
 import subprocess
@@ -13,8 +13,7 @@ import time
 
 import pytest
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import slurm_local  # noqa: E402
+from wetlib import slurm_local
 
 pytestmark = pytest.mark.xdist_group("slurm")     # one cluster, on one test worker
 

@@ -1,8 +1,8 @@
-"""A single-node Slurm on this machine, for the tests: munge, slurmctld and slurmd on
-loopback, with a slurm.conf written for localhost into a temporary directory.
+"""A single-node Slurm on this machine, to try the Slurm commands without a cluster: munge,
+slurmctld and slurmd on loopback, with a slurm.conf written for localhost into a directory.
 
 Used by tests/test_slurm.py (a pytest fixture) and runnable by hand:
-    sudo /usr/bin/python3 tests/slurm_local.py DIR     # starts it; prints `export SLURM_CONF=...`
+    sudo /usr/bin/python3 -m wetlib.slurm_local DIR   # starts it; prints `export SLURM_CONF=...`
 Needs root (munged runs as the munge user, slurmd as root). The packages are installed on
 demand (Debian's slurm-wlm and munge).
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -126,8 +127,7 @@ if __name__ == "__main__":
         sys.exit(why)
     s = LocalSlurm(sys.argv[1] if len(sys.argv) > 1 else "/tmp/wetdem-slurm").start()
     print(f"export SLURM_CONF={s.conf}   # daemons: {[p.pid for p in s.procs]}")
-    signal_wait = __import__("signal")
     try:
-        signal_wait.pause()
+        signal.pause()          # until Ctrl-C
     except KeyboardInterrupt:
         s.stop()
