@@ -21,6 +21,7 @@ from matplotlib.collections import LineCollection  # noqa: E402
 
 from .measures import running_mean  # noqa: E402
 from .rundir import load_run  # noqa: E402
+from .rundir import run_label as _label  # noqa: E402
 
 
 def _save(fig, path):
@@ -28,11 +29,6 @@ def _save(fig, path):
     fig.savefig(tmp, dpi=120, bbox_inches="tight")
     plt.close(fig)
     os.replace(tmp, path)
-
-
-def _label(meta):
-    liq = meta["params"]["liquid"]
-    return f"gamma_s = {liq['gamma_s']:g} N/m, eta = {liq['eta']:g} Pa s ({meta['backend']})"
 
 
 def plot_run(run_dir):

@@ -151,6 +151,12 @@ def write_json(path, data):
     os.replace(tmp, path)
 
 
+def write_table(df, path):
+    """A pandas table as CSV, written under a temporary name, then renamed."""
+    df.to_csv(path + ".tmp", index=False)
+    os.replace(path + ".tmp", path)
+
+
 # ------------------------------------------------------------------------ reading a run
 # units of the time-series columns (SI); a prefix stands for its family (F_bottom_z: N)
 UNITS = {"time": "s", "step": "-", "volume": "m^3", "front": "m", "height": "m",
@@ -165,6 +171,12 @@ def unit_of(column):
     if column in UNITS:
         return UNITS[column]
     return next((u for p, u in UNIT_PREFIXES if column.startswith(p)), "?")
+
+
+def run_label(meta):
+    """A run's liquid and engine in words, for titles and legends."""
+    liq = meta["params"]["liquid"]
+    return f"gamma_s = {liq['gamma_s']:g} N/m, eta = {liq['eta']:g} Pa s ({meta['backend']})"
 
 
 class Snapshots:
@@ -254,9 +266,7 @@ class Run:
 
     @property
     def label(self):
-        """The run's liquid and engine in words, for legends."""
-        liq = self.params["liquid"]
-        return f"gamma_s = {liq['gamma_s']:g} N/m, eta = {liq['eta']:g} Pa s ({self.backend})"
+        return run_label(self.meta)
 
     def __repr__(self):
         return (f"Run({self.path!r}: {self.scene} on {self.backend}, {len(self.timeseries)} rows, "

@@ -221,12 +221,15 @@ def submit(name, quick=False, backend=study.DEFAULT_BACKEND, threads=1, partitio
 def status(name, quick=False, backend=study.DEFAULT_BACKEND, stream=sys.stdout):
     """Every row's state (done, running, pending, failed with its log's last lines, stale,
     missing) and the counts; rows never submitted read as make sees them."""
-    try:
-        queue = queued_jobs()
-    except (ParameterError, OSError):
-        queue = {}             # no Slurm here: markers' jobs read as finished
+    rows = study.read_rows(name, quick)
+    queue = {}
+    if any(os.path.exists(_marker(name, rid, quick)) for rid in rows):
+        try:
+            queue = queued_jobs()
+        except (ParameterError, OSError):
+            pass           # no Slurm here: the markers' jobs read as finished
     counts = {}
-    for rid, row in study.read_rows(name, quick).items():
+    for rid, row in rows.items():
         state, why = slurm_state(name, rid, row, backend, quick, queue)
         counts[state] = counts.get(state, 0) + 1
         print(f"{rid:20s} {state:8s} {why}", file=stream)

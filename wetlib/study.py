@@ -24,6 +24,7 @@ import re
 import sys
 
 from .errors import BlowUp, ParameterError
+from .rundir import write_table
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -199,18 +200,6 @@ def todo(name, quick, backend, stale=False, stream=sys.stderr):
     return out
 
 
-def status(name, quick, backend, stream=sys.stdout):
-    rows = read_rows(name, quick)
-    counts = {}
-    for rid, row in rows.items():
-        state, why = row_state(name, rid, row, backend, quick)
-        counts[state] = counts.get(state, 0) + 1
-        print(f"{rid:20s} {state:8s} {why}", file=stream)
-    print(f"{name}{' (QUICK)' if quick else ''}: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())),
-          file=stream)
-    return counts
-
-
 def row_params(row, backend):
     """The row's parameters on one engine. The row's k (bridge_every) is YADE's multi-rate
     setting for the liquid: an engine without multi-rate computes every force every step, and
@@ -274,8 +263,7 @@ def _table(base, name, runs, extra=None):
         rows.append(rec)
     import pandas as pd
     df = pd.DataFrame(rows)
-    df.to_csv(os.path.join(base, f"{name}_summary.csv.tmp"), index=False)
-    os.replace(os.path.join(base, f"{name}_summary.csv.tmp"), os.path.join(base, f"{name}_summary.csv"))
+    write_table(df, os.path.join(base, f"{name}_summary.csv"))
     return df
 
 
@@ -440,9 +428,7 @@ def _ensemble(base, name, runs, measure, ylabel, title):
     if not rows:
         return
     df = pd.DataFrame(rows).sort_values("gamma_s")
-    path = os.path.join(base, f"{name}_ensemble.csv")
-    df.to_csv(path + ".tmp", index=False)
-    os.replace(path + ".tmp", path)
+    write_table(df, os.path.join(base, f"{name}_ensemble.csv"))
     from .plots import plt
     fig, ax = plt.subplots(figsize=(5, 4))
     lo, hi = int(df["n_packings"].min()), int(df["n_packings"].max())
@@ -549,9 +535,7 @@ def _write_lube_table(base, runs):
         df.attrs = fit
         for k, v in fit.items():
             df[f"fit_above_2p8_{k}"] = v
-    tmp = os.path.join(base, "collapse_lube_comparison.csv.tmp")
-    df.to_csv(tmp, index=False)
-    os.replace(tmp, os.path.join(base, "collapse_lube_comparison.csv"))
+    write_table(df, os.path.join(base, "collapse_lube_comparison.csv"))
 
 
 def _cohesion_plot(base, runs_by_quick):

@@ -33,6 +33,7 @@ import time
 import numpy as np
 
 from .params import Liquid, Numerics, Params
+from .rundir import write_table
 
 OUT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                    "results", "workprecision")
@@ -181,9 +182,7 @@ def run_case(name, out=OUT):
               flush=True)
     import pandas as pd
     np.savez(os.path.join(out, f"wp_{name}_curves.npz"), **curves)
-    tmp = os.path.join(out, f"wp_{name}.csv.tmp")
-    pd.DataFrame(recs).to_csv(tmp, index=False)
-    os.replace(tmp, os.path.join(out, f"wp_{name}.csv"))
+    write_table(pd.DataFrame(recs), os.path.join(out, f"wp_{name}.csv"))
 
 
 def main(argv=None):

@@ -12,6 +12,7 @@ import os
 import numpy as np
 
 from .plots import _save
+from .rundir import write_table
 from .workprecision import CASES, DEPART, OUT, TWIN_SHIFTS, WPCase, make_spec, reference_method
 
 
@@ -117,7 +118,7 @@ def summary(out=OUT):
         if not os.path.exists(os.path.join(out, f"wp_{name}.csv")):
             continue
         df, floors, t_win, t_end = analyse(name, out)
-        _write_csv(df, os.path.join(out, f"wp_{name}_errors.csv"))
+        write_table(df, os.path.join(out, f"wp_{name}_errors.csv"))
         p, e_conv = observed_order(df)
         p_scalar, _ = observed_order(df, f"{case.scalars[0]}_error")
         plot_scene(out, name, case, df, floors, p, t_win)
@@ -139,17 +140,12 @@ def summary(out=OUT):
                     f"{own}; floors: " + ", ".join(f"{k} {v:.1e}" for k, v in floors.items()))
     plot_convergence(out)
     tab = pd.DataFrame(rows)
-    _write_csv(tab, os.path.join(out, "workprecision_summary.csv"))
+    write_table(tab, os.path.join(out, "workprecision_summary.csv"))
     with open(os.path.join(out, "workprecision_summary.txt.tmp"), "w") as fh:
         fh.write("\n".join(text) + "\n\n" + tab.to_string(index=False) + "\n")
     os.replace(os.path.join(out, "workprecision_summary.txt.tmp"),
                os.path.join(out, "workprecision_summary.txt"))
     print(open(os.path.join(out, "workprecision_summary.txt")).read())
-
-
-def _write_csv(df, path):
-    df.to_csv(path + ".tmp", index=False)
-    os.replace(path + ".tmp", path)
 
 
 LINE_STYLE = {"reference, dt sweep": "o-", "YADE k = 1, dt sweep": "s-", "YADE dt0, k sweep": "^-",
