@@ -175,8 +175,13 @@ def _start_run(out, cwd):
                             stderr=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=ROOT))
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
-def test_a_killed_run_leaves_nothing_complete_and_the_next_run_cleans_up(scratch, tmp_path, sig):
+# SIGTERM at once (the run is still importing and writing params.json: a signal raised there
+# once crashed the interpreter) and one second in (stepping)
+@pytest.mark.parametrize("sig,delay", [(signal.SIGTERM, 0.0), (signal.SIGTERM, 1.0),
+                                       (signal.SIGKILL, 1.0)],
+                         ids=["SIGTERM-at-once", "SIGTERM-stepping", "SIGKILL"])
+def test_a_killed_run_leaves_nothing_complete_and_the_next_run_cleans_up(scratch, tmp_path, sig,
+                                                                         delay):
     out = tmp_path / "run"
     import shutil
     shutil.copytree(scratch / "good", out)           # a previous good result in place
@@ -185,8 +190,8 @@ def test_a_killed_run_leaves_nothing_complete_and_the_next_run_cleans_up(scratch
     # wait until it writes (its temporary directory appears), then kill it
     deadline = time.time() + 120
     while time.time() < deadline and not [n for n in os.listdir(tmp_path) if ".tmp-" in n]:
-        time.sleep(0.2)
-    time.sleep(1.0)
+        time.sleep(0.05)
+    time.sleep(delay)
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)
     assert p.returncode != 0

@@ -170,7 +170,7 @@ def cmd_run(args):
 def main(argv=None):
     from .rundir import Terminated, terminate_cleanly
     args = build_parser().parse_args(argv)
-    terminate_cleanly()          # SIGTERM unwinds like Ctrl-C: temporary run folders are removed
+    terminate_cleanly()          # SIGTERM stops a run at its next output row; its temporary folder is removed
     try:
         if args.cmd == "run":
             return cmd_run(args)

@@ -25,6 +25,7 @@ from .measures import hull_volume
 from .neighbours import Walls
 from .params import Liquid, Material, Numerics, ParameterError, Params
 from .reference import ReferenceEngine
+from .rundir import check_terminated
 from .timestep import critical_timesteps, sphere_mass
 
 CACHE_DIR = os.environ.get("WETLIB_CACHE", os.path.join(os.path.dirname(os.path.dirname(
@@ -80,6 +81,7 @@ def _relax(engine, drag_time, max_steps, tol_speed):
     engine.body_force = drag
     done = 0
     while done < max_steps:
+        check_terminated()              # SIGTERM stops a long build here (its file is not begun)
         engine.check_finite()
         engine.run(500)
         done += 500

@@ -125,14 +125,30 @@ class Terminated(BaseException):
     """SIGTERM arrived: unwind like Ctrl-C so that temporary directories are removed."""
 
 
+_stop_signal = []       # the signal that asked this process to stop, once one has
+
+
 def terminate_cleanly():
-    """Turn SIGTERM into an exception (run_scene then removes its temporary directory)."""
+    """Make SIGTERM stop the run at its next safe point (see check_terminated).
+
+    The handler only records the signal. Raising from the handler itself would unwind through
+    whatever runs at that instant, an import of a C extension or a compiled call among them,
+    and that can crash the interpreter before the temporary folder is removed (seen: a
+    segfault when SIGTERM met scipy's import). A run checks between output rows, so it stops
+    within one output interval.
+    """
     def handler(signum, frame):
-        raise Terminated(f"terminated by signal {signum}")
+        _stop_signal.append(signum)
     try:
         signal.signal(signal.SIGTERM, handler)
     except ValueError:      # not the main thread
         pass
+
+
+def check_terminated():
+    """Raise Terminated if SIGTERM has arrived (called where unwinding is safe)."""
+    if _stop_signal:
+        raise Terminated(f"terminated by signal {_stop_signal[0]}")
 
 
 def _jsonable(x):

@@ -249,6 +249,7 @@ def simulate(spec: SceneSpec, be, on_row=None, label=None):
         t_a = time.perf_counter()
         be.advance(k_out)
         stepping += time.perf_counter() - t_a
+        rundir.check_terminated()
         fr = be.frame()
         rows.append(frame_measures(spec, fr))
         guard.check(rows[-1], fr)
@@ -302,6 +303,7 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
         summary.update(extra_summary or {})
         write_json(os.path.join(tmp, "summary.json"), summary)
         be.close()
+        rundir.check_terminated()         # the last point at which nothing has been replaced
         rundir.commit(tmp, out_dir)
         return summary
     except BaseException:

@@ -604,6 +604,8 @@ def main(argv=None):
     ap.add_argument("--account", help="submit: the Slurm account")
     ap.add_argument("--dry-run", action="store_true", help="submit: print the scripts only")
     a = ap.parse_args(argv)
+    from .rundir import Terminated, terminate_cleanly
+    terminate_cleanly()           # scancel and Slurm's time limit send SIGTERM: stop cleanly
     try:
         if a.cmd == "todo":
             print(" ".join(todo(a.name, a.quick, a.backend, a.stale)))
@@ -633,6 +635,9 @@ def main(argv=None):
     except BlowUp as exc:
         print(f"error: simulation diverged: {exc}", file=sys.stderr)
         return 3
+    except Terminated:
+        print("terminated: this row wrote nothing (an earlier result is kept)", file=sys.stderr)
+        return 143
 
 
 if __name__ == "__main__":
