@@ -232,7 +232,16 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
         d2 = pos[j, 2] - pos[i, 2]
         if prm[P_PERIOD] > 0:
             d1 -= prm[P_PERIOD] * np.rint(d1 / prm[P_PERIOD])
-        dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        dd = d0 * d0 + d1 * d1 + d2 * d2
+        rr = Ri + radii[j]
+        # an idle pair (apart, no bridge, no spring to clear, nothing recorded) ends here, before
+        # the square root: the full path would write the same zeros. The margin keeps the
+        # test on the safe side of delta > 0 whatever the rounding of dd and rr * rr.
+        if (dd > rr * rr * (1.0 + 1e-9) and cflag[k] == 0 and rec.shape[0] == 0
+                and not (flg[F_WET] and alive[k])):
+            fj[k, 0] = fj[k, 1] = fj[k, 2] = 0.0
+            return 0
+        dist = math.sqrt(dd)
         s = dist if dist > 0 else 1.0
         n0, n1, n2 = d0 / s, d1 / s, d2 / s
         Rj = radii[j]
