@@ -62,6 +62,7 @@ def plot_run(run_dir):
         ax.legend(fontsize=7, ncol=2, loc="upper right")
         _save(fig, os.path.join(run_dir, "stress.png"))
         force_chains(run_dir, meta, snaps)
+        grain_snapshots(run_dir, meta, snaps, scene)
     if "runout" in ts:
         fig, ax = plt.subplots(figsize=(6, 4))
         Ep0 = ts["E_p"].iloc[0]
@@ -104,34 +105,74 @@ def force_chains(run_dir, meta, snaps):
     _save(fig, os.path.join(run_dir, "force_chains.png"))
 
 
-def column_snapshots(run_dir, meta, snaps):
-    """Side view of the collapse at several times, grains coloured by speed."""
+def _slab(pos, y_mid, half, period):
+    """Grains whose centre lies within `half` of the plane y = y_mid (periodic where period)."""
+    dy = pos[:, 1] - y_mid
+    if period:
+        dy -= period * np.round(dy / period)
+    return np.abs(dy) < half
+
+
+def grain_snapshots(run_dir, meta, snaps, title):
+    """Side views at the snapshot times, drawn to scale: the grains of a thin x-z slab (centres
+    within one mean diameter of the mid-plane in y) as circles of their true radius, coloured
+    by speed on one scale for every panel. The panels frame the slab's moving grains, so a
+    panel holds no empty bed; fixed grains inside the frame are grey."""
+    from matplotlib.collections import PatchCollection
+    from matplotlib.colors import Normalize
     tags = sorted(k[len("pos_"):] for k in snaps.files if k.startswith("pos_"))
     fixed = snaps["fixed"]
     radii = snaps["radii"]
-    vmax = max(float(np.max(np.linalg.norm(snaps[f"vel_{t}"][~fixed], axis=1))) for t in tags) or 1.0
-    x_hi = max(float(np.max(snaps[f"pos_{t}"][~fixed, 0] + radii[~fixed])) for t in tags)
-    z_hi = max(float(np.max(snaps[f"pos_{t}"][~fixed, 2] + radii[~fixed])) for t in tags)
-    ncol = 3
+    mob = ~fixed
+    d = 2.0 * float(np.mean(radii[mob]))
+    period = meta["derived"]["scene"].get("width_y")          # the column's periodic width
+    pos0 = snaps[f"pos_{tags[0]}"]
+    y_mid = float(np.median(pos0[mob, 1]))
+    slabs = {t: _slab(snaps[f"pos_{t}"], y_mid, d, period) for t in tags}
+    # the frame: every panel shows the box that holds the slab's moving grains at all times
+    lo = np.min([np.min(snaps[f"pos_{t}"][mob & slabs[t]][:, [0, 2]] - radii[mob & slabs[t], None], axis=0)
+                 for t in tags], axis=0) * 1e3
+    hi = np.max([np.max(snaps[f"pos_{t}"][mob & slabs[t]][:, [0, 2]] + radii[mob & slabs[t], None], axis=0)
+                 for t in tags], axis=0) * 1e3
+    pad = 0.3 * d * 1e3
+    lo, hi = lo - pad, hi + pad
+    vmax = max(float(np.max(np.linalg.norm(snaps[f"vel_{t}"][mob & slabs[t]], axis=1), initial=0.0))
+               for t in tags) or 1.0
+    norm = Normalize(0.0, vmax)
+    ncol = min(3, len(tags))
     nrow = int(np.ceil(len(tags) / ncol))
-    xw = 1e3 * x_hi * 1.1 + 2.0
-    fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 3.2 * nrow * (z_hi * 1e3 + 2) / xw + 0.8),
-                             sharex=True, sharey=True, squeeze=False)
+    w_panel = 3.0
+    h_panel = w_panel * (hi[1] - lo[1]) / (hi[0] - lo[0])
+    # the figure's height follows the frame's aspect (equal axes), so the rows sit close
+    fig, axes = plt.subplots(nrow, ncol, figsize=(w_panel * ncol + 1.0, h_panel * nrow + 0.9),
+                             sharex=True, sharey=True, squeeze=False, layout="constrained")
     for ax, t in zip(axes.ravel(), tags):
-        pos, vel = snaps[f"pos_{t}"], snaps[f"vel_{t}"]
+        pos, vel = snaps[f"pos_{t}"] * 1e3, snaps[f"vel_{t}"]
         sp = np.linalg.norm(vel, axis=1)
-        ax.scatter(pos[fixed, 0] * 1e3, pos[fixed, 2] * 1e3, s=2, c="0.6")
-        sc = ax.scatter(pos[~fixed, 0] * 1e3, pos[~fixed, 2] * 1e3, s=6, c=sp[~fixed],
-                        cmap="viridis", vmin=0, vmax=vmax)
+        inside = slabs[t] & np.all((pos[:, [0, 2]] > lo - 1) & (pos[:, [0, 2]] < hi + 1), axis=1)
+        moving = np.nonzero(inside & mob)[0]
+        still = np.nonzero(inside & fixed)[0]
+        grains = PatchCollection([plt.Circle((pos[k, 0], pos[k, 2]), radii[k] * 1e3) for k in moving],
+                                 cmap="viridis", norm=norm, lw=0)
+        grains.set_array(sp[moving])
+        ax.add_collection(grains)
+        ax.add_collection(PatchCollection([plt.Circle((pos[k, 0], pos[k, 2]), radii[k] * 1e3)
+                                           for k in still], color="0.6", lw=0))
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
         ax.set_aspect("equal")
-        ax.set_title(f"t = {float(snaps[f'time_{t}']) * 1e3:.0f} ms", fontsize=8)
+        ax.set_title(f"t = {float(snaps[f'time_{t}']) * 1e3:.3g} ms", fontsize=8)
     for ax in axes.ravel()[len(tags):]:
         ax.set_visible(False)
-    axes[0, 0].set_xlim(-1.0, xw)     # the grains, not the whole bed
     for ax in axes[:, 0]:
         ax.set_ylabel("z (mm)")
     for ax in axes[-1, :]:
         ax.set_xlabel("x (mm)")
-    fig.colorbar(sc, ax=axes, label="speed (m/s)", shrink=0.8)
-    fig.suptitle(f"column collapse, {_label(meta)}", fontsize=9)
+    fig.colorbar(grains, ax=axes, label="speed (m/s)", shrink=0.9, aspect=30)
+    fig.suptitle(f"{title}, {_label(meta)}\nslab |y - y_mid| < {d * 1e3:.2g} mm, "
+                 "grains to scale", fontsize=9)
     _save(fig, os.path.join(run_dir, "snapshots.png"))
+
+
+def column_snapshots(run_dir, meta, snaps):
+    grain_snapshots(run_dir, meta, snaps, "column collapse")

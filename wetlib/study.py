@@ -333,70 +333,94 @@ def figure(name, quick):
     if not runs:
         print(f"no finished rows in {base}", file=sys.stderr)
         return 1
-    gam = [r for r in runs if runs[r]["row"]["backend"] is None]
-    if name == "compression":
-        ids = [r for r in ("dry", "g010", "g025", "g050", "g072") if r in gam]
-        _curves(base, "fig2_compression_stress.png", runs, ids, "sigma_zz",
-                "mean vertical stress sigma_zz (Pa), running mean",
-                "Fig. 2: diametrical compression, for each surface tension")
-        extra = {}
-        dry_peak = runs["dry"]["summary"]["peak_sigma_zz"] if "dry" in runs else 0.0
-        for rid in ids:
-            s = runs[rid]["summary"]
-            sr = runs[rid]["meta"]["derived"]["scene"]["rumpf_stress"]
-            if sr > 0:
-                # the dry aggregate's peak is inertial (no cohesion): the wet excess over it is
-                # what cohesion adds, and is what Rumpf's estimate is about
-                extra[rid] = {"rumpf_stress": sr, "peak_over_rumpf": s["peak_sigma_zz"] / sr,
-                              "plateau_over_rumpf": s["plateau_sigma_zz"] / sr,
-                              "excess_peak_over_rumpf": (s["peak_sigma_zz"] - dry_peak) / sr}
-        _rumpf_plot(base, runs, ids, dry_peak)
-        _ensemble(base, name, runs, "peak_sigma_zz", "peak sigma_zz (Pa), running mean",
-                  "compression: peak stress over packings (seeds)")
-        extra.update(_engine_twins(base, name, runs, "sigma_zz", "sigma_zz (Pa), running mean"))
-        _table(base, name, runs, extra)
-    elif name == "impact":
-        ids = [r for r in ("dry_v1", "g010_v1", "g025_v1", "g050_v1", "g072_v1") if r in gam]
-        _curves(base, "fig4_impact_stress.png", runs, ids, "sigma_zz",
-                "mean vertical stress sigma_zz (Pa), running mean",
-                "Fig. 4: impact at 1 m/s, for each surface tension")
-        # the inertial scale rho v^2 and the time in units of D / v: curves of all speeds
-        # overlay where the impact is inertial, and part where cohesion matters (slow impacts)
-        speed = lambda r: r["row"]["scene_kwargs"]["speed"]
-        _curves(base, "impact_speed_stress.png", runs,
-                [r for r in ("g072_v05", "g072_v1", "g072_v2", "g072_v4") if r in gam], "sigma_zz",
-                "sigma_zz / (rho v^2) (-), running mean",
-                "impact of a water-wet aggregate at 0.5-4 m/s, in inertial units",
-                norm=lambda ts, r: r["meta"]["params"]["material"]["rho"] * speed(r) ** 2,
-                label=lambda r: f"v = {speed(r):g} m/s ({r['meta']['backend']})",
-                xfun=lambda ts, r: ts["time"] * speed(r) / r["meta"]["derived"]["scene"]["diameter"],
-                xlabel="time x v / D (-)")
-        extra = _engine_twins(base, name, runs, "sigma_zz", "sigma_zz (Pa), running mean")
-        _ensemble(base, name, runs, "peak_sigma_zz", "peak sigma_zz (Pa), running mean",
-                  "impact at 1 m/s: peak stress over packings (seeds)")
-        _table(base, name, runs, extra)
-    elif name == "collapse":
-        from .params import Liquid
-        ids = [r for r in ("dry_a2", "g010_a2", "g025_a2", "g050_a2", "g072_a2") if r in gam]
-        ep0 = lambda ts, r: ts["E_p"].iloc[0]
-        _curves(base, "fig6a_collapse_Ecx.png", runs, ids, "E_cx", "E_cx / E_p0 (-)",
-                "Fig. 6a: horizontal kinetic energy, column a = 2", xscale=1, xlabel="time (s)", norm=ep0)
-        _curves(base, "fig6b_collapse_Ecz.png", runs, ids, "E_cz", "E_cz / E_p0 (-)",
-                "Fig. 6b: vertical kinetic energy, column a = 2", xscale=1, xlabel="time (s)", norm=ep0)
-        _curves(base, "collapse_viscosity_Ecx.png", runs,
-                [r for r in ("g010_a2", "g010_a2_eta01", "g010_a2_eta1") if r in gam], "E_cx",
-                "E_cx / E_p0 (-)", "collapse with gamma_s = 0.01 N/m: liquid viscosity",
-                xscale=1, xlabel="time (s)", norm=ep0,
-                label=lambda r: f"eta = {Liquid(**r['row']['liquid']).eta:g} Pa s "
-                                f"({r['meta']['backend']})")
-        _lube_plot(base, runs)
-        _write_lube_table(base, runs)
-        _cohesion_plot(base, {quick: runs, not quick: _load(name, not quick)[1]})
-        extra = _engine_twins(base, name, runs, "E_cx", "E_cx / E_p0 (-)", xscale=1,
-                              xlabel="time (s)", norm=ep0)
-        _table(base, name, runs, extra)
+    FIGURES[name](base, name, quick, runs)
     print(f"figures and tables in {base}")
     return 0
+
+
+def _default_rows(runs):
+    """The rows run on the study's engine (not pinned to another: those are the twins)."""
+    return [r for r in runs if runs[r]["row"]["backend"] is None]
+
+
+def _tension_rows(runs, suffix=""):
+    """The paper's five surface tensions (dry to water), as finished default rows."""
+    gam = _default_rows(runs)
+    return [r + suffix for r in ("dry", "g010", "g025", "g050", "g072") if r + suffix in gam]
+
+
+def compression_figures(base, name, quick, runs):
+    ids = _tension_rows(runs)
+    _curves(base, "fig2_compression_stress.png", runs, ids, "sigma_zz",
+            "mean vertical stress sigma_zz (Pa), running mean",
+            "Fig. 2: diametrical compression, for each surface tension")
+    extra = {}
+    dry_peak = runs["dry"]["summary"]["peak_sigma_zz"] if "dry" in runs else 0.0
+    for rid in ids:
+        s = runs[rid]["summary"]
+        sr = runs[rid]["meta"]["derived"]["scene"]["rumpf_stress"]
+        if sr > 0:
+            # the dry aggregate's peak is inertial (no cohesion): the wet excess over it is
+            # what cohesion adds, and is what Rumpf's estimate is about
+            extra[rid] = {"rumpf_stress": sr, "peak_over_rumpf": s["peak_sigma_zz"] / sr,
+                          "plateau_over_rumpf": s["plateau_sigma_zz"] / sr,
+                          "excess_peak_over_rumpf": (s["peak_sigma_zz"] - dry_peak) / sr}
+    _rumpf_plot(base, runs, ids, dry_peak)
+    _ensemble(base, name, runs, "peak_sigma_zz", "peak sigma_zz (Pa), running mean",
+              "compression: peak stress over packings (seeds)")
+    extra.update(_engine_twins(base, name, runs, "sigma_zz", "sigma_zz (Pa), running mean"))
+    _table(base, name, runs, extra)
+
+
+def impact_figures(base, name, quick, runs):
+    gam = _default_rows(runs)
+    ids = _tension_rows(runs, "_v1")
+    _curves(base, "fig4_impact_stress.png", runs, ids, "sigma_zz",
+            "mean vertical stress sigma_zz (Pa), running mean",
+            "Fig. 4: impact at 1 m/s, for each surface tension")
+    # the inertial scale rho v^2 and the time in units of D / v: curves of all speeds
+    # overlay where the impact is inertial, and part where cohesion matters (slow impacts)
+    speed = lambda r: r["row"]["scene_kwargs"]["speed"]
+    _curves(base, "impact_speed_stress.png", runs,
+            [r for r in ("g072_v05", "g072_v1", "g072_v2", "g072_v4") if r in gam], "sigma_zz",
+            "sigma_zz / (rho v^2) (-), running mean",
+            "impact of a water-wet aggregate at 0.5-4 m/s, in inertial units",
+            norm=lambda ts, r: r["meta"]["params"]["material"]["rho"] * speed(r) ** 2,
+            label=lambda r: f"v = {speed(r):g} m/s ({r['meta']['backend']})",
+            xfun=lambda ts, r: ts["time"] * speed(r) / r["meta"]["derived"]["scene"]["diameter"],
+            xlabel="time x v / D (-)")
+    extra = _engine_twins(base, name, runs, "sigma_zz", "sigma_zz (Pa), running mean")
+    _ensemble(base, name, runs, "peak_sigma_zz", "peak sigma_zz (Pa), running mean",
+              "impact at 1 m/s: peak stress over packings (seeds)")
+    _table(base, name, runs, extra)
+
+
+def collapse_figures(base, name, quick, runs):
+    gam = _default_rows(runs)
+    from .params import Liquid
+    ids = _tension_rows(runs, "_a2")
+    ep0 = lambda ts, r: ts["E_p"].iloc[0]
+    _curves(base, "fig6a_collapse_Ecx.png", runs, ids, "E_cx", "E_cx / E_p0 (-)",
+            "Fig. 6a: horizontal kinetic energy, column a = 2", xscale=1, xlabel="time (s)", norm=ep0)
+    _curves(base, "fig6b_collapse_Ecz.png", runs, ids, "E_cz", "E_cz / E_p0 (-)",
+            "Fig. 6b: vertical kinetic energy, column a = 2", xscale=1, xlabel="time (s)", norm=ep0)
+    _curves(base, "collapse_viscosity_Ecx.png", runs,
+            [r for r in ("g010_a2", "g010_a2_eta01", "g010_a2_eta1") if r in gam], "E_cx",
+            "E_cx / E_p0 (-)", "collapse with gamma_s = 0.01 N/m: liquid viscosity",
+            xscale=1, xlabel="time (s)", norm=ep0,
+            label=lambda r: f"eta = {Liquid(**r['row']['liquid']).eta:g} Pa s "
+                            f"({r['meta']['backend']})")
+    _lube_plot(base, runs)
+    _write_lube_table(base, runs)
+    _cohesion_plot(base, {quick: runs, not quick: _load(name, not quick)[1]})
+    extra = _engine_twins(base, name, runs, "E_cx", "E_cx / E_p0 (-)", xscale=1,
+                          xlabel="time (s)", norm=ep0)
+    _table(base, name, runs, extra)
+
+
+# each study's figures and tables, drawn from its finished rows
+FIGURES = {"compression": compression_figures, "impact": impact_figures,
+           "collapse": collapse_figures}
 
 
 def _ensemble(base, name, runs, measure, ylabel, title):
