@@ -102,6 +102,9 @@ CLI_CASES = [
     (["run", "column", "--out", "{s}/good", "--n", "5", "--no-plot"], "n = 5"),
     (["plot", "{s}/missing"], "run_dir"),
     (["plot", "{s}/user"], "run_dir"),
+    (["run", "compression", "--out", "{s}/good", "--snapshots", "1"] + FAST, "--snapshots"),
+    (["movie", "{s}/user"], "run_dir"),
+    (["movie", "{s}/good", "--fps", "0"], "--fps"),
 ]
 if yade_available():
     CLI_CASES += [

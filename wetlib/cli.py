@@ -89,6 +89,16 @@ def params_from_args(args) -> Params:
     return Params(Material(**vals[Material]), Liquid(**vals[Liquid]), Numerics(**vals[Numerics]))
 
 
+SNAPSHOTS = (2, 1000)       # the range of --snapshots
+FPS = (1, 60)               # the range of movie --fps
+
+
+def _check_range(name, value, allowed):
+    if not allowed[0] <= value <= allowed[1]:
+        raise ParameterError(f"{name} = {value} is outside the allowed range "
+                             f"[{allowed[0]}, {allowed[1]}]")
+
+
 def build_parser():
     ap = argparse.ArgumentParser(prog="python3 -m wetlib", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -106,6 +116,9 @@ def build_parser():
         sp.add_argument("--seed", type=int, default=0, help="packing seed (default 0)")
         sp.add_argument("--output-dt", type=float, default=None,
                         help="time between output rows [s] (default: the scene's)")
+        sp.add_argument("--snapshots", type=int, default=6,
+                        help=f"grain snapshots kept, evenly in time ({SNAPSHOTS[0]}-{SNAPSHOTS[1]}; "
+                             "default 6; more for a movie)")
         sp.add_argument("--no-plot", action="store_true", help="do not draw the run's figures")
         sp.add_argument("--quiet", action="store_true", help="no progress lines")
         sp.add_argument("--threads", type=int, default=1,
@@ -123,6 +136,9 @@ def build_parser():
                       help=f"engine (default {backends.default()}: the fastest validated one here)")
     plot = sub.add_parser("plot", help="draw the figures of a run directory")
     plot.add_argument("run_dir")
+    movie = sub.add_parser("movie", help="animate a run's snapshots (MP4, or GIF without ffmpeg)")
+    movie.add_argument("run_dir")
+    movie.add_argument("--fps", type=int, default=8, help=f"frames a second ({FPS[0]}-{FPS[1]}, default 8)")
     bench = sub.add_parser("bench", help="throughput of every engine and its peers, side by side")
     bench.add_argument("--out", default="results/bench")
     bench.add_argument("--repeats", type=int, default=3, help="runs per row (the median is kept)")
@@ -154,11 +170,13 @@ def cmd_run(args):
     from .runner import run_scene
     # everything that needs no packing is checked before one is built (minutes at study size)
     rundir.check_out_dir(args.out)
+    _check_range("--snapshots", args.snapshots, SNAPSHOTS)
     params = params_from_args(args)
     backends.check_supported(params, args.backend, wet=not params.liquid.is_dry)
     set_threads(args.backend, args.threads)
     spec = scene_from_args(args, params)
-    summary = run_scene(spec, args.backend, args.out, progress=not args.quiet)
+    summary = run_scene(spec, args.backend, args.out, progress=not args.quiet,
+                        n_snapshots=args.snapshots)
     if not args.no_plot:
         from .plots import plot_run
         plot_run(args.out)
@@ -184,6 +202,15 @@ def main(argv=None):
                 raise ParameterError(f"run_dir = {args.run_dir!r} is not a run directory "
                                      "(no params.json of a wetlib run there)")
             plot_run(args.run_dir)
+            return 0
+        if args.cmd == "movie":
+            from .plots import grain_movie
+            from .rundir import is_run_dir
+            if not is_run_dir(args.run_dir):
+                raise ParameterError(f"run_dir = {args.run_dir!r} is not a run directory "
+                                     "(no params.json of a wetlib run there)")
+            _check_range("--fps", args.fps, FPS)
+            print(grain_movie(args.run_dir, args.fps))
             return 0
         if args.cmd == "bench":
             from .bench import bench

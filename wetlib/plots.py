@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
 from .measures import running_mean  # noqa: E402
+from .errors import ParameterError  # noqa: E402
 from .rundir import load_run  # noqa: E402
 from .rundir import run_label as _label  # noqa: E402
 
@@ -113,32 +114,72 @@ def _slab(pos, y_mid, half, period):
     return np.abs(dy) < half
 
 
-def grain_snapshots(run_dir, meta, snaps, title):
-    """Side views at the snapshot times, drawn to scale: the grains of a thin x-z slab (centres
-    within one mean diameter of the mid-plane in y) as circles of their true radius, coloured
-    by speed on one scale for every panel. The panels frame the slab's moving grains, so a
-    panel holds no empty bed; fixed grains inside the frame are grey."""
-    from matplotlib.collections import PatchCollection
+def _snapshot_tags(snaps):
+    return sorted(k[len("pos_"):] for k in snaps.files if k.startswith("pos_"))
+
+
+def _grain_view(meta, snaps, tags):
+    """What every picture of a run shares: the slab (centres within one mean diameter of the
+    mid-plane in y, periodic for the column), the frame that holds the slab's moving grains
+    at all the given times, and one speed colour scale."""
     from matplotlib.colors import Normalize
-    tags = sorted(k[len("pos_"):] for k in snaps.files if k.startswith("pos_"))
-    fixed = snaps["fixed"]
-    radii = snaps["radii"]
+    fixed, radii = snaps["fixed"], snaps["radii"]
     mob = ~fixed
     d = 2.0 * float(np.mean(radii[mob]))
     period = meta["derived"]["scene"].get("width_y")          # the column's periodic width
-    pos0 = snaps[f"pos_{tags[0]}"]
-    y_mid = float(np.median(pos0[mob, 1]))
+    y_mid = float(np.median(snaps[f"pos_{tags[0]}"][mob, 1]))
     slabs = {t: _slab(snaps[f"pos_{t}"], y_mid, d, period) for t in tags}
-    # the frame: every panel shows the box that holds the slab's moving grains at all times
     lo = np.min([np.min(snaps[f"pos_{t}"][mob & slabs[t]][:, [0, 2]] - radii[mob & slabs[t], None], axis=0)
                  for t in tags], axis=0) * 1e3
     hi = np.max([np.max(snaps[f"pos_{t}"][mob & slabs[t]][:, [0, 2]] + radii[mob & slabs[t], None], axis=0)
                  for t in tags], axis=0) * 1e3
     pad = 0.3 * d * 1e3
-    lo, hi = lo - pad, hi + pad
     vmax = max(float(np.max(np.linalg.norm(snaps[f"vel_{t}"][mob & slabs[t]], axis=1), initial=0.0))
                for t in tags) or 1.0
-    norm = Normalize(0.0, vmax)
+    return dict(slabs=slabs, lo=lo - pad, hi=hi + pad, norm=Normalize(0.0, vmax), d=d)
+
+
+def _draw_grains(ax, snaps, t, view):
+    """One time of a run drawn to scale: the slab's grains as circles of their true radius,
+    coloured by speed (fixed grains grey). Returns the coloured collection (for a colour bar)."""
+    from matplotlib.collections import PatchCollection
+    fixed, radii = snaps["fixed"], snaps["radii"]
+    lo, hi = view["lo"], view["hi"]
+    pos = snaps[f"pos_{t}"] * 1e3
+    sp = np.linalg.norm(snaps[f"vel_{t}"], axis=1)
+    inside = view["slabs"][t] & np.all((pos[:, [0, 2]] > lo - 1) & (pos[:, [0, 2]] < hi + 1), axis=1)
+    moving = np.nonzero(inside & ~fixed)[0]
+    still = np.nonzero(inside & fixed)[0]
+    grains = PatchCollection([plt.Circle((pos[k, 0], pos[k, 2]), radii[k] * 1e3) for k in moving],
+                             cmap="viridis", norm=view["norm"], lw=0)
+    grains.set_array(sp[moving])
+    ax.add_collection(grains)
+    ax.add_collection(PatchCollection([plt.Circle((pos[k, 0], pos[k, 2]), radii[k] * 1e3)
+                                       for k in still], color="0.6", lw=0))
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_title(f"t = {float(snaps[f'time_{t}']) * 1e3:.3g} ms", fontsize=8)
+    return grains
+
+
+def _panel_tags(snaps, most=6):
+    """At most `most` evenly spaced snapshot times for a still figure, and the focus time."""
+    tags = _snapshot_tags(snaps)
+    if len(tags) <= most + 1:
+        return tags
+    keep = {tags[int(round(x))] for x in np.linspace(0, len(tags) - 1, most)}
+    if "focus_row" in snaps.files:
+        keep.add(f"{int(snaps['focus_row']):05d}")
+    return sorted(keep)
+
+
+def grain_snapshots(run_dir, meta, snaps, title):
+    """Side views at the snapshot times, drawn to scale (see _grain_view, _draw_grains), on
+    one colour scale; the panels frame the slab's moving grains, so a panel holds no empty bed."""
+    tags = _panel_tags(snaps)
+    view = _grain_view(meta, snaps, tags)
+    lo, hi = view["lo"], view["hi"]
     ncol = min(3, len(tags))
     nrow = int(np.ceil(len(tags) / ncol))
     w_panel = 3.0
@@ -147,21 +188,7 @@ def grain_snapshots(run_dir, meta, snaps, title):
     fig, axes = plt.subplots(nrow, ncol, figsize=(w_panel * ncol + 1.0, h_panel * nrow + 0.9),
                              sharex=True, sharey=True, squeeze=False, layout="constrained")
     for ax, t in zip(axes.ravel(), tags):
-        pos, vel = snaps[f"pos_{t}"] * 1e3, snaps[f"vel_{t}"]
-        sp = np.linalg.norm(vel, axis=1)
-        inside = slabs[t] & np.all((pos[:, [0, 2]] > lo - 1) & (pos[:, [0, 2]] < hi + 1), axis=1)
-        moving = np.nonzero(inside & mob)[0]
-        still = np.nonzero(inside & fixed)[0]
-        grains = PatchCollection([plt.Circle((pos[k, 0], pos[k, 2]), radii[k] * 1e3) for k in moving],
-                                 cmap="viridis", norm=norm, lw=0)
-        grains.set_array(sp[moving])
-        ax.add_collection(grains)
-        ax.add_collection(PatchCollection([plt.Circle((pos[k, 0], pos[k, 2]), radii[k] * 1e3)
-                                           for k in still], color="0.6", lw=0))
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(lo[1], hi[1])
-        ax.set_aspect("equal")
-        ax.set_title(f"t = {float(snaps[f'time_{t}']) * 1e3:.3g} ms", fontsize=8)
+        grains = _draw_grains(ax, snaps, t, view)
     for ax in axes.ravel()[len(tags):]:
         ax.set_visible(False)
     for ax in axes[:, 0]:
@@ -169,9 +196,45 @@ def grain_snapshots(run_dir, meta, snaps, title):
     for ax in axes[-1, :]:
         ax.set_xlabel("x (mm)")
     fig.colorbar(grains, ax=axes, label="speed (m/s)", shrink=0.9, aspect=30)
-    fig.suptitle(f"{title}, {_label(meta)}\nslab |y - y_mid| < {d * 1e3:.2g} mm, "
+    fig.suptitle(f"{title}, {_label(meta)}\nslab |y - y_mid| < {view['d'] * 1e3:.2g} mm, "
                  "grains to scale", fontsize=9)
     _save(fig, os.path.join(run_dir, "snapshots.png"))
+
+
+def grain_movie(run_dir, fps=8):
+    """Every snapshot of a run as one animation, drawn as snapshots.png is: movie.mp4 where
+    ffmpeg is installed, else movie.gif (Pillow, which matplotlib brings). Returns its path.
+    A run records 6 snapshots unless run with --snapshots N."""
+    from matplotlib import animation
+    run = load_run(run_dir)
+    meta, snaps = run.meta, run.snapshots.npz
+    tags = _snapshot_tags(snaps)
+    if len(tags) < 2:
+        raise ParameterError(f"run_dir = {run_dir!r} has {len(tags)} snapshot(s); a movie needs "
+                             "at least 2 (run it with --snapshots N, N >= 2)")
+    view = _grain_view(meta, snaps, tags)
+    lo, hi = view["lo"], view["hi"]
+    w = 6.0
+    fig, ax = plt.subplots(figsize=(w + 1.0, w * (hi[1] - lo[1]) / (hi[0] - lo[0]) + 0.9),
+                           layout="constrained")
+    grains = _draw_grains(ax, snaps, tags[0], view)
+    fig.colorbar(grains, ax=ax, label="speed (m/s)", shrink=0.9)
+    fig.suptitle(f"{meta['scene']}, {_label(meta)}: slab |y - y_mid| < {view['d'] * 1e3:.2g} mm, "
+                 "grains to scale", fontsize=8)
+
+    def frame(k):
+        ax.clear()
+        _draw_grains(ax, snaps, tags[k], view)
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("z (mm)")
+    mp4 = animation.writers.is_available("ffmpeg")
+    path = os.path.join(run_dir, "movie.mp4" if mp4 else "movie.gif")
+    writer = animation.FFMpegWriter(fps=fps) if mp4 else animation.PillowWriter(fps=fps)
+    tmp = path + (".tmp.mp4" if mp4 else ".tmp.gif")
+    animation.FuncAnimation(fig, frame, frames=len(tags)).save(tmp, writer=writer, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
 
 
 def column_snapshots(run_dir, meta, snaps):

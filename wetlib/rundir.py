@@ -18,7 +18,8 @@ import numpy as np
 from .errors import ParameterError
 
 # what a run directory holds: anything else in it is a user's, and the directory is not ours
-RUN_FILES = {"params.json", "timeseries.csv", "summary.json", "snapshots.npz", "vtk"}
+RUN_FILES = {"params.json", "timeseries.csv", "summary.json", "snapshots.npz", "vtk",
+             "movie.gif", "movie.mp4"}
 TMP_TAG = ".tmp-"
 
 
