@@ -12,6 +12,7 @@ import sys
 from . import backends
 from .errors import BlowUp, ParameterError
 from .params import Liquid, Material, Numerics, Params
+from .runner import N_SNAPSHOTS
 
 # (flag, dataclass, field, type, unit, help)
 PARAM_FLAGS = [
@@ -116,9 +117,9 @@ def build_parser():
         sp.add_argument("--seed", type=int, default=0, help="packing seed (default 0)")
         sp.add_argument("--output-dt", type=float, default=None,
                         help="time between output rows [s] (default: the scene's)")
-        sp.add_argument("--snapshots", type=int, default=6,
+        sp.add_argument("--snapshots", type=int, default=N_SNAPSHOTS,
                         help=f"grain snapshots kept, evenly in time ({SNAPSHOTS[0]}-{SNAPSHOTS[1]}; "
-                             "default 6; more for a movie)")
+                             f"default {N_SNAPSHOTS}; more for a movie)")
         sp.add_argument("--no-plot", action="store_true", help="do not draw the run's figures")
         sp.add_argument("--quiet", action="store_true", help="no progress lines")
         sp.add_argument("--threads", type=int, default=1,

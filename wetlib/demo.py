@@ -12,7 +12,7 @@ import time
 from . import scenes
 from .params import Liquid, Numerics, Params
 from .plots import grain_movie, plot_run
-from .runner import run_scene
+from .runner import N_SNAPSHOTS, run_scene
 
 # 100-grain aggregates with water at Table 1's dt; a 200-grain column with a weak liquid
 # (water holds a column this small: SPEC section 7, and README "size matters") at
@@ -35,7 +35,7 @@ def demo(out, backend=None):
         d = os.path.join(out, scene)
         s = run_scene(spec, backend, d, n_snapshots=n_snapshots)
         plot_run(d)
-        if n_snapshots > 6:
+        if n_snapshots > N_SNAPSHOTS:
             grain_movie(d)
         print(f"{scene} on {backend}: {d} ({s['wall_s']:.0f} s wall, {s['n_steps']} steps)")
     print(f"demo done in {time.time() - t0:.0f} s: figures in {out}/*/*.png, movies in "

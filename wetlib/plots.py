@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-
 import sys
 
 import matplotlib
@@ -19,8 +18,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
-from .measures import running_mean  # noqa: E402
 from .errors import ParameterError  # noqa: E402
+from .measures import running_mean  # noqa: E402
 from .rundir import load_run  # noqa: E402
 from .rundir import run_label as _label  # noqa: E402
 
@@ -74,7 +73,7 @@ def plot_run(run_dir):
         ax.set_title(f"column collapse: {_label(meta)}", fontsize=9)
         ax.legend()
         _save(fig, os.path.join(run_dir, "energy.png"))
-        column_snapshots(run_dir, meta, snaps)
+        grain_snapshots(run_dir, meta, snaps, "column collapse")
 
 
 def force_chains(run_dir, meta, snaps):
@@ -204,7 +203,7 @@ def grain_snapshots(run_dir, meta, snaps, title):
 def grain_movie(run_dir, fps=8):
     """Every snapshot of a run as one animation, drawn as snapshots.png is: movie.mp4 where
     ffmpeg is installed, else movie.gif (Pillow, which matplotlib brings). Returns its path.
-    A run records 6 snapshots unless run with --snapshots N."""
+    A run keeps runner.N_SNAPSHOTS snapshots unless run with --snapshots N."""
     from matplotlib import animation
     run = load_run(run_dir)
     meta, snaps = run.meta, run.snapshots.npz
@@ -235,7 +234,3 @@ def grain_movie(run_dir, fps=8):
     plt.close(fig)
     os.replace(tmp, path)
     return path
-
-
-def column_snapshots(run_dir, meta, snaps):
-    grain_snapshots(run_dir, meta, snaps, "column collapse")

@@ -260,8 +260,11 @@ def simulate(spec: SceneSpec, be, on_row=None, label=None):
     return rows, time.perf_counter() - t0, stepping
 
 
+N_SNAPSHOTS = 6         # grain snapshots a run keeps unless told (pictures; a movie wants more)
+
+
 def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=None,
-              n_snapshots=6, extra_meta=None, extra_summary=None):
+              n_snapshots=N_SNAPSHOTS, extra_meta=None, extra_summary=None):
     """Run the scene; return the summary dict. Writes out_dir atomically."""
     out_dir = rundir.check_out_dir(out_dir)   # refuse a path we may not replace, first
     be = make_backend(spec, backend)      # validates dt before anything is written

@@ -240,7 +240,7 @@ def _load(name, quick):
         d = os.path.join(base, rid)
         if os.path.exists(os.path.join(d, "summary.json")):
             run = load_run(d)
-            runs[rid] = dict(row=row, summary=run.summary, meta=run.meta, ts=run.timeseries, run=run)
+            runs[rid] = dict(row=row, summary=run.summary, meta=run.meta, ts=run.timeseries)
     return base, runs
 
 
