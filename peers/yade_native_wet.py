@@ -5,7 +5,8 @@ Run by wetlib/peers.py as `/usr/bin/python3 peers/yade_native_wet.py PACKING.npz
 pair values (ViscElMat combines two materials in series: each gets twice the pair value). YADE's
 capillary laws have no exponential law and no force in contact (see FACTS), so this row does
 the same work per pair as ours (a bridge on every contact, held to rupture), not the same law.
-Prints one JSON line: timed seconds, interactions (real) before and after the timed steps.
+Prints one JSON line: timed seconds, interactions (real) before and after the timed steps,
+and the live bridges (liqBridgeActive) after them.
 """
 import json
 import math
@@ -16,6 +17,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np  # noqa: E402
 
+from wetlib.params import Params  # noqa: E402
 from wetlib.yade_env import import_yade  # noqa: E402
 
 yade = import_yade()
@@ -28,9 +30,10 @@ O = yade.Omega()
 def main(path, steps, warmup):
     z = np.load(path)
     pos, radii, V_b = z["pos"], z["radii"], float(z["V_b"])
-    mat = yw.ViscElCapMat(kn=2e6, ks=1.6e6, cn=1.0, cs=1.0, frictionAngle=math.atan(0.4),
-                          density=2600.0, Capillar=True, Vb=V_b, gamma=0.072, theta=0.0,
-                          CapillarType="Willett_analytic")
+    m = Params().material          # Table 1; each material gets twice the pair value
+    mat = yw.ViscElCapMat(kn=2 * m.kn, ks=2 * m.kt, cn=2 * m.gamma_n, cs=2 * m.gamma_t,
+                          frictionAngle=math.atan(m.mu), density=m.rho, Capillar=True, Vb=V_b,
+                          gamma=0.072, theta=0.0, CapillarType="Willett_analytic")
     O.materials.append(mat)
     O.bodies.append([utils.sphere(tuple(p), float(r), material=mat) for p, r in zip(pos, radii)])
     f = 1.2    # pairs within 0.2 R of contact stay in the collider: bridges reach ~0.1 R
@@ -50,7 +53,9 @@ def main(path, steps, warmup):
         O.step()
     wall = time.perf_counter() - t0
     after = sum(1 for i in O.interactions if i.isReal)
-    print(json.dumps({"wall_s": wall, "pairs_before": before, "pairs_after": after}))
+    bridges = sum(1 for i in O.interactions if i.isReal and i.phys.liqBridgeActive)
+    print(json.dumps({"wall_s": wall, "pairs_before": before, "pairs_after": after,
+                      "bridges_after": bridges}))
 
 
 if __name__ == "__main__":

@@ -258,3 +258,66 @@ def test_bench_tiles_do_not_interact():
     assert f2.n_bridges == 2 * f1.n_bridges > 0
     v = be2.engine.verlet
     assert np.all((v.i < 1000) == (v.j < 1000))          # every candidate pair inside one copy
+
+
+def test_yade_liquid_kernel_equals_numpy_liquid_layer():
+    """fast_kernels.liquid_forces (what YADE's liquid engine runs) against the NumPy layer
+    (pair_geometry, LiquidBridges.forces, pair_sum) over one step of a random wet cloud with a
+    wet wall, periodic y and a fixed sphere: the same bridges form and rupture, and the
+    per-body forces agree to a few ulp (both sum each body's pairs in the same order)."""
+    from wetlib.bridges import LiquidBridges
+    from wetlib.neighbours import VerletList, Walls, pair_geometry, pair_sum
+    rng = np.random.default_rng(3)
+    n, Ly = 300, 24 * R
+    pos = rng.uniform([0, 0, R], [24 * R, Ly, 12 * R], (n, 3))
+    radii = rng.uniform(0.8 * R, 1.2 * R, n)
+    vel = rng.normal(0, 0.05, (n, 3))
+    fixed = np.zeros(n, bool)
+    fixed[:5] = True
+    walls = Walls.from_list([((0, 0, 0), (0, 0, 1), (0, 0, 0.01))])
+    liq = Liquid(gamma_s=0.072, eta=1e-3, V_b=1e-12, wet_walls=True)
+    prm, flg = fast.law_vectors(Params(liquid=liq), 8e-8, 1e-6, None, Ly, 1e-4)
+    tables = []
+    for _ in range(2):
+        b = LiquidBridges(liq, 1e-6, n)
+        v = VerletList(radii, b.d_rupt_max(), 1e-4, Ly,
+                       pair_filter=lambda i, j: ~(fixed[i] & fixed[np.minimum(j, n - 1)] & (j < n)))
+        v.build(pos, walls)
+        b.on_rebuild(v.keys(n, 1))
+        g = pair_geometry(v.i, v.j, pos, vel, None, radii, walls, Ly, need_tangential=False)
+        b.wet(g, 1.0)
+        tables.append((b, v, g))
+    # move the grains, so that some bridges rupture and new contacts form bridges
+    pos2 = pos + rng.normal(0, 6e-5, (n, 3))
+    (b_np, v, _), (b_k, _, _) = tables
+    g2 = pair_geometry(v.i, v.j, pos2, vel, None, radii, walls, Ly, need_tangential=False)
+    fc, fv = b_np.forces(g2)
+    f = (fc + fv)[:, None] * g2.n
+    tot_np = pair_sum(g2.i, g2.j, -f, f, n + 1)
+    prm, flg = fast.law_vectors(Params(liquid=liq), 8e-8, 1e-6, b_k, Ly, 1e-4)
+    npair = len(v.i)
+    formed, ruptured = np.zeros(npair, np.int64), np.zeros(npair, np.int64)
+    fpair, kfc, kfv, tot = np.zeros((npair, 3)), np.zeros(npair), np.zeros(npair), np.zeros((n + 1, 3))
+    held, body, body_f, stale = np.zeros(n, bool), np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros(n, np.int64)
+    m, s = K.liquid_forces(v.i, v.j, pos2, vel, radii, fixed, walls.points, walls.normals,
+                           walls.velocities, *fast.bridge_arrays(b_k), formed, ruptured, fpair,
+                           kfc, kfv, tot, held, body, body_f, stale, prm, flg)
+    assert ruptured.sum() == b_np.n_ruptured > 0
+    assert formed.sum() == b_np.n_formed - b_k.n_formed > 0
+    assert np.array_equal(b_k.table["alive"], b_np.table["alive"])
+    for name in ("V_b", "R", "lam", "d_rupt"):
+        live = b_np.table["alive"]
+        assert _close(b_k.table[name][live], b_np.table[name][live], np.abs(b_np.table[name][live]).max())
+    scale = np.abs(tot_np).max()
+    assert _close(tot, tot_np, scale) and _close(kfc, fc, np.abs(fc).max()) and _close(kfv, fv, np.abs(fv).max())
+    # what is handed to YADE: every mobile sphere with a force, none of the fixed ones
+    want = np.nonzero(~fixed & np.any(tot_np[:n] != 0, axis=1))[0]
+    assert s == 0 and np.array_equal(body[:m], want) and np.array_equal(body_f[:m], tot[want])
+    # at k > 1 YADE holds forces: a body that had one at the last call and has none now is stale
+    held[:] = True
+    m2, s2 = K.liquid_forces(v.i, v.j, pos2, vel, radii, fixed, walls.points, walls.normals,
+                             walls.velocities, *fast.bridge_arrays(b_k), formed, ruptured, fpair,
+                             kfc, kfv, tot, held, body, body_f, stale, prm, flg)
+    has = np.any(tot_np[:n] != 0, axis=1) & ~fixed
+    assert m2 == m and 0 < s2 and np.array_equal(stale[:s2], np.nonzero(~has)[0])
+    assert np.array_equal(held, has)

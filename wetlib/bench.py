@@ -41,6 +41,8 @@ CASES = [
     ("aggregate_wet_k1", "yade", True, 1, 1, 1000, "scene", True),
     ("aggregate_wet_k10", "yade", True, 10, 1, 1000, "scene", True),
     ("aggregate_dry_j2", "yade", False, 1, 2, 1000, "scene", True),
+    ("openmp_20k_wet_k10_j1", "yade", True, 10, 1, 20000, "tiled", True),
+    ("openmp_20k_wet_k10_j2", "yade", True, 10, 2, 20000, "tiled", True),
     ("aggregate_dry", "reference", False, 1, 1, 1000, "scene", True),
     ("aggregate_wet", "reference", True, 1, 1, 1000, "scene", True),
     ("aggregate_dry", "fast", False, 1, 1, 1000, "scene", True),
@@ -95,36 +97,72 @@ def worker(case, profile=None):
         be.engine.track_energy = budget
     be.advance(max(10, steps // 10))            # warm-up: neighbour lists, first contacts
     if profile:
-        be.liquid.timers = {}
+        _start_profile(be)
     t0 = time.perf_counter()
     be.advance(steps)
     wall = time.perf_counter() - t0
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    if profile:
-        _write_profile(profile, be, k, spec, steps, wall)
+    phases = _write_profile(profile, be, k, spec, steps, wall) if profile else None
     fr = be.frame()
     pairs = fr.pairs or {}
     contact = pairs.get("contact")
     bridge = pairs.get("bridge")
     n_contacts = int(contact.sum()) if contact is not None else 0
     carriers = contact | bridge if bridge is not None else contact
+    n_carriers = 0
+    if carriers is not None:
+        # a pair with a contact and a bridge is one carrier (YADE's frames list it twice: as
+        # YADE's interaction and as our liquid engine's pair)
+        import numpy as np
+        key = pairs["i"][carriers] * (len(spec.radii) + len(spec.walls)) + pairs["j"][carriers]
+        n_carriers = len(np.unique(key))
     n_mob = spec.n_mobile
     return {"wall_s": wall, "n_particles": n_mob, "n_steps": steps,
             "contacts_per_grain": n_contacts / n_mob, "bridges_per_grain": fr.n_bridges / n_mob,
-            "carriers_per_grain": (int(carriers.sum()) if carriers is not None else 0) / n_mob,
-            "peak_rss_bytes_per_grain": (rss1 - rss0) * 1024 / n_mob}
+            "carriers_per_grain": n_carriers / n_mob,
+            "peak_rss_bytes_per_grain": (rss1 - rss0) * 1024 / n_mob, "phases": phases}
+
+
+CPP_PHASE = "YADE C++ steps + PyRunner calls"
+
+
+def _start_profile(be):
+    """Time the liquid engine's phases and YADE's engines (O.timingEnabled, execTime in ns)."""
+    from yade import O
+    if be.liquid is not None:
+        be.liquid.timers = {}
+    O.timingEnabled = True
+    for e in be.engines + [be._sampler]:
+        e.execTime = 0
 
 
 def _write_profile(path, be, k, spec, steps, wall):
-    """Where a YADE wet step's time goes: the liquid engine's phases, and the rest (C++)."""
-    tm = be.liquid.timers
-    lines = [f"YADE wet, k = {k}, {spec.n_mobile} grains, {steps} steps: {wall / steps * 1e3:.3f} ms/step"]
-    for phase, sec in sorted(tm.items(), key=lambda kv: -kv[1]):
-        lines.append(f"  {phase:34s} {sec / steps * 1e3:.3f} ms/step ({sec / wall:.0%})")
-    rest = wall - sum(tm.values())
-    lines.append(f"  {'YADE C++ steps + PyRunner calls':34s} {rest / steps * 1e3:.3f} ms/step ({rest / wall:.0%})")
+    """Where a YADE step's time goes: YADE's engines, and the liquid engine's phases inside its
+    PyRunner. Returns {phase: ms per step} (the liquid phases and CPP_PHASE, the rest)."""
+    from yade import O
+    O.timingEnabled = False
+    ms = 1e3 / steps
+    threads = os.environ.get("OMP_NUM_THREADS", "1")
+    lines = [f"YADE {'wet' if be.liquid else 'dry'}, k = {k}, {spec.n_mobile} grains, {steps} steps, "
+             f"{threads} OpenMP thread(s): {wall * ms:.3f} ms/step", "YADE's engines (O.timingEnabled):"]
+    engines = [(type(e).__name__ + (" (our liquid engine)" if "liquid" in getattr(e, "command", "") else ""),
+                e.execTime * 1e-9) for e in be.engines if e.execTime > 0]
+    for name, sec in engines:
+        lines.append(f"  {name:44s} {sec * ms:.3f} ms/step ({sec / wall:.0%})")
+    out = {}
+    if be.liquid is not None:
+        tm = dict(be.liquid.timers)
+        lines.append("inside the liquid engine:")
+        for phase, sec in sorted(tm.items(), key=lambda kv: -kv[1]):
+            lines.append(f"  {phase:44s} {sec * ms:.3f} ms/step ({sec / wall:.0%})")
+        runner = sum(sec for name, sec in engines if "liquid" in name)
+        lines.append(f"liquid engine's share of the step: {sum(tm.values()) / wall:.1%} its own code, "
+                     f"{runner / wall:.1%} with its PyRunner's call")
+        out = {phase: sec * ms for phase, sec in tm.items()}
+        out[CPP_PHASE] = (wall - sum(tm.values())) * ms
     with open(path, "w") as f:
         f.write("\n".join(lines) + "\n")
+    return out
 
 
 def _spawn(case, profile=None):
@@ -177,10 +215,30 @@ def bench(out, repeats=3, cases=None):
     if "fast" in have:
         notes["fast_compile_s_first_call"] = compile_seconds()
     if "yade" in have:
-        prof = os.path.join(out, "profile_yade_wet_k1.txt")     # a text table, phases of a step
-        _collect(_spawn(CASES[1], profile=prof))
+        notes.update(_yade_profiles(out, rows))
+        write_handover(out)
     _write(out, rows, notes)
     return 0
+
+
+def _yade_profiles(out, rows):
+    """Phases of a YADE wet step at k = 1 and k = 10 (text tables, profile_yade_wet_k*.txt), in
+    runs of their own (the timers cost a little); the C++ part beside the native law's step."""
+    notes = {}
+    native = _find(rows, "aggregate_wet_native", "yade-ViscElCapMat")
+    for case in CASES:
+        if case[0] in ("aggregate_wet_k1", "aggregate_wet_k10"):
+            k = case[3]
+            ph = _collect(_spawn(case, profile=os.path.join(out, f"profile_yade_wet_k{k}.txt")))["phases"]
+            total = sum(ph.values())
+            notes[f"yade_wet_k{k}_liquid_share"] = 1 - ph[CPP_PHASE] / total
+            notes[f"yade_wet_k{k}_cpp_ms_per_step"] = ph[CPP_PHASE]
+            notes[f"yade_wet_k{k}_ms_per_step_profiled"] = total
+        elif case[0].startswith("openmp_20k"):      # where YADE's OpenMP time goes, per engine
+            _collect(_spawn(case, profile=os.path.join(out, f"profile_yade_20k_wet_k10_j{case[4]}.txt")))
+    if native:
+        notes["yade_native_wet_ms_per_step"] = native["wall_s"] / native["n_steps"] * 1e3
+    return notes
 
 
 def _peer_rows(repeats):
@@ -194,7 +252,7 @@ def _peer_rows(repeats):
     rows = []
     runs = [("peer_liggghts_wet", "liggghts", peers.liggghts_available(),
              lambda: peers.run_liggghts(spec.pos, spec.radii, steps, steps // 10, skin)),
-            ("peer_yade_native_wet", "yade-ViscElCapMat", _yade(),
+            ("aggregate_wet_native", "yade-ViscElCapMat", _yade(),
              lambda: peers.run_yade_native(spec.pos, spec.radii, V_b, steps, steps // 10))]
     for label, engine, ok, fn in runs:
         if not ok:
@@ -205,6 +263,7 @@ def _peer_rows(repeats):
             r = fn()
             res.append({"wall_s": r["wall_s"], "n_particles": len(spec.radii), "n_steps": steps,
                         "carriers_per_grain": r["pairs_after"] / len(spec.radii),
+                        "bridges_per_grain": r.get("bridges_after", float("nan")) / len(spec.radii),
                         "carriers_before_per_grain": r["pairs_before"] / len(spec.radii)})
         rows.append(_row((label, engine, True, 1, 1, 1000, "scene", False), res))
         _print(rows[-1])
@@ -262,7 +321,12 @@ def _find(rows, case, backend):
 RATIOS = {
     "fast_wet_over_liggghts_wet": (("aggregate_wet", "fast"), ("peer_liggghts_wet", "liggghts"), 1),
     "fast_wet_over_yade_native_wet": (("aggregate_wet", "fast"),
-                                      ("peer_yade_native_wet", "yade-ViscElCapMat"), 1),
+                                      ("aggregate_wet_native", "yade-ViscElCapMat"), 1),
+    # our law inside YADE against YADE's own wet law (targets: 2/3 at k = 1, 1.3 at k = 10)
+    "yade_wet_k1_over_native": (("aggregate_wet_k1", "yade"),
+                                ("aggregate_wet_native", "yade-ViscElCapMat"), 1),
+    "yade_wet_k10_over_native": (("aggregate_wet_k10", "yade"),
+                                 ("aggregate_wet_native", "yade-ViscElCapMat"), 1),
     "fast_wet_over_reference_wet": (("aggregate_wet", "fast"), ("aggregate_wet", "reference"), 1),
     "fast_wet_over_yade_wet_k1": (("aggregate_wet", "fast"), ("aggregate_wet_k1", "yade"), 1),
     "fast_energy_budget_cost": (("aggregate_wet_no_budget", "fast"), ("aggregate_wet", "fast"), 1),
@@ -272,6 +336,8 @@ RATIOS = {
     "fast_cost_10k_over_1k": (("scaling_1k", "fast"), ("scaling_10k", "fast"), 1),
     # parallel efficiency: two threads' (or two runs') rate over twice one's
     "openmp_j2_parallel_efficiency": (("aggregate_dry_j2", "yade"), ("aggregate_dry", "yade"), 2),
+    "openmp_20k_wet_j2_parallel_efficiency": (("openmp_20k_wet_k10_j2", "yade"),
+                                              ("openmp_20k_wet_k10_j1", "yade"), 2),
     "two_runs_parallel_efficiency": (("aggregate_dry_2x_parallel", "yade"),
                                      ("aggregate_dry", "yade"), 2),
 }
@@ -315,6 +381,86 @@ def _write(out, rows, notes):
     print(json.dumps(notes, indent=1))
 
 
+def handover_worker(repeats=51):
+    """Every way YADE's Python API offers to hand per-body forces to YADE, timed on the bench
+    aggregate's own bridge forces (the mobile grains with a force, after 100 steps): the
+    median microseconds of one hand-over. Run in a fresh process (YADE)."""
+    from collections import deque
+    from itertools import repeat
+    import numpy as np
+    from .runner import make_backend
+    be = make_backend(bench_spec(1000, True, 1, "scene"), "yade")
+    be.advance(100)
+    from yade import O, Vector3
+    L = be.liquid
+    mobile = np.nonzero(~L.fixed)[0]
+
+    def forces_now():
+        f = L.tot[mobile]
+        has = np.any(f != 0.0, axis=1)
+        return mobile[has], f[has]
+    body, F = forces_now()
+    ids, fl = body.tolist(), F.tolist()
+    be.advance(10)                        # k = 10 steps later: which forces changed?
+    body2, F2 = forces_now()
+    addF, setP = O.forces.addF, O.forces.setPermF
+
+    def loop_addF():
+        for b, f in zip(ids, fl):
+            addF(b, f)
+
+    def changed_only():
+        # setPermF only where the force differs from the one held (same bodies here)
+        ch = np.nonzero(np.any(F2 != F, axis=1))[0]
+        deque(map(setP, body2[ch].tolist(), F2[ch].tolist()), 0)
+    all_ids, all_f = mobile.tolist(), L.tot[mobile].tolist()
+    ways = [
+        ("addF, Python for loop, lists", "", loop_addF),
+        ("addF, map, lists", "kept for k = 1", lambda: deque(map(addF, ids, fl), 0)),
+        ("addF, map, tuples", "", lambda: deque(map(addF, ids, map(tuple, fl)), 0)),
+        ("addF, map, Vector3", "", lambda: deque(map(addF, ids, [Vector3(*f) for f in fl]), 0)),
+        ("addF, map, every mobile grain (zeros too)", "", lambda: deque(map(addF, all_ids, all_f), 0)),
+        ("setPermF, map, lists", "kept for k > 1", lambda: deque(map(setP, ids, fl), 0)),
+        ("setPermF, map, Vector3", "", lambda: deque(map(setP, ids, [Vector3(*f) for f in fl]), 0)),
+        ("setPermF, only forces changed over 10 steps", "", changed_only),
+        ("setPermF, zeroing (a body that lost its force)", "",
+         lambda: deque(map(setP, ids, repeat((0.0, 0.0, 0.0), len(ids))), 0)),
+    ]
+    rows = []
+    for name, note, fn in ways:
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t0)
+        us = statistics.median(ts) * 1e6
+        rows.append({"way": name, "us_per_handover": us, "bodies": len(ids),
+                     "ns_per_body": us * 1e3 / len(ids), "note": note})
+    changed = int(np.any(F2 != F, axis=1).sum()) if len(body2) == len(body) else len(body2)
+    be.close()
+    return {"rows": rows, "changed_over_10_steps": changed, "bodies": len(ids)}
+
+
+def write_handover(out):
+    """results/bench/handover.csv: the hand-over ways, measured in one fresh YADE process."""
+    proc = subprocess.Popen([PY, "-m", "wetlib.bench", "handover"], cwd=ROOT, stdout=subprocess.PIPE,
+                            text=True, env=dict(os.environ, OMP_NUM_THREADS="1"))
+    res = _collect(proc)
+    path = os.path.join(out, "handover.csv")
+    with open(path + ".tmp", "w") as f:
+        f.write("way,us_per_handover,bodies,ns_per_body,note\n")
+        for r in res["rows"]:
+            f.write(f"{r['way']},{r['us_per_handover']:.1f},{r['bodies']},{r['ns_per_body']:.0f},"
+                    f"{r['note']}\n")
+    os.replace(path + ".tmp", path)
+    print(open(path).read() + f"forces changed over 10 steps: {res['changed_over_10_steps']} "
+          f"of {res['bodies']} bodies", flush=True)
+    return res
+
+
 if __name__ == "__main__":
     a = sys.argv[1:]
-    print(json.dumps(worker(tuple(json.loads(a[0])), profile=a[1] if len(a) > 1 else None)))
+    if a[0] == "handover":
+        print(json.dumps(handover_worker()))
+    else:
+        print(json.dumps(worker(tuple(json.loads(a[0])), profile=a[1] if len(a) > 1 else None)))

@@ -124,22 +124,12 @@ class FastEngine(ReferenceEngine):
     def _bridge_arrays(self):
         if self.bridges is None:
             z = np.zeros(len(self.verlet.i))
-            return z.astype(np.bool_), z, z, z
-        t = self.bridges.table
-        return t["alive"], t["R"], t["lam"], t["d_rupt"]
+            return z.astype(np.bool_), z, z, z, z
+        return bridge_arrays(self.bridges)
 
     def _prm(self):
-        mat, liq, num = self.p.material, self.p.liquid, self.p.numerics
-        b = self.bridges
-        V_b0 = b.V_b0 if b is not None and b.V_b0 is not None else 0.0
-        d_rupt0 = b.d_rupt_max() if b is not None and b.V_b0 is not None else -np.inf
-        prm = np.array([self.dt, mat.kn, mat.kt, mat.gamma_n, mat.gamma_t, mat.mu,
-                        liq.xi, liq.eta, self.delta0, V_b0, liq.lambda_c, d_rupt0,
-                        float(self.period_y or 0.0), 0.5 * self.verlet.skin])
-        flg = np.array([num.clip_normal, num.coulomb == "elastic", b is not None,
-                        b is not None and b.wetted, liq.wet_walls, self.track_energy,
-                        self.external_force is not None], dtype=np.int64)
-        return prm, flg
+        return law_vectors(self.p, self.dt, self.delta0, self.bridges, float(self.period_y or 0.0),
+                           0.5 * self.verlet.skin, self.track_energy, self.external_force is not None)
 
     # ------------------------------------------------------------------- steps
     def step(self):
@@ -160,21 +150,23 @@ class FastEngine(ReferenceEngine):
         """n_steps compiled steps, rebuilding the neighbour list whenever it must; record: keep
         the last step's pair geometry and forces (for `last` and the frames)."""
         left = int(n_steps)
+        # a writable copy: numba compiles a read-only array (a broadcast view) as another type,
+        # a second ~80 s compilation of run_steps that compile_kernels would not have paid
         ext = (np.zeros((0, 3)) if self.external_force is None
-               else np.ascontiguousarray(np.broadcast_to(self.external_force, (self.n, 3)), float))
+               else np.array(np.broadcast_to(self.external_force, (self.n, 3)), dtype=float))
         while left > 0:
             if self.verlet.needs_rebuild(self.pos, self.walls):
                 self._rebuild()
             prm, flg = self._prm()
-            alive, Rb, lam, d_rupt = self._bridge_arrays()
+            alive, Vb, Rb, lam, d_rupt = self._bridge_arrays()
             c = self.contacts
             w = self.walls
             done = K.run_steps(
                 left, self.verlet.i, self.verlet.j, self.ip, self.jp,
                 self.jorder, self.wall_pairs, self.pos, self.vel, self.angvel, self.radii,
                 self.inv_m, self.inv_I, self.g_mobile, ext, w.points, w.normals, w.velocities,
-                self.verlet.ref_pos, self.verlet.ref_walls, c["u"], c["n_prev"], alive, Rb,
-                lam, d_rupt, self.formed, self.ruptured, self.fj, self.ti, self.tj, self.cflag,
+                self.verlet.ref_pos, self.verlet.ref_walls, c["u"], c["n_prev"], alive, Vb,
+                Rb, lam, d_rupt, self.formed, self.ruptured, self.fj, self.ti, self.tj, self.cflag,
                 self.rec if record else self.rec[:0], self.esc, self.eterm, self.wall_force,
                 self.acc, prm, flg)
             self.step_count += done
@@ -227,6 +219,26 @@ class FastEngine(ReferenceEngine):
         self._last_stale = False
 
 
+def law_vectors(p, dt, delta0, bridges, period_y, half_skin, energy=False, external=False):
+    """The compiled kernels' parameter vector `prm` and flag vector `flg` (their slots are
+    named in fast_kernels.py), from a run's parameters and its bridge state (None when dry)."""
+    mat, liq, num = p.material, p.liquid, p.numerics
+    b = bridges
+    known = b is not None and b.V_b0 is not None
+    prm = np.array([dt, mat.kn, mat.kt, mat.gamma_n, mat.gamma_t, mat.mu, liq.xi, liq.eta, delta0,
+                    b.V_b0 if known else 0.0, liq.lambda_c, b.d_rupt_max() if known else -np.inf,
+                    period_y, half_skin])
+    flg = np.array([num.clip_normal, num.coulomb == "elastic", b is not None,
+                    b is not None and b.wetted, liq.wet_walls, energy, external], dtype=np.int64)
+    return prm, flg
+
+
+def bridge_arrays(bridges):
+    """The bridge table's columns the kernels update in place: alive, V_b, R, lambda, d_rupt."""
+    t = bridges.table
+    return t["alive"], t["V_b"], t["R"], t["lam"], t["d_rupt"]
+
+
 def available():
     try:
         import numba  # noqa: F401
@@ -249,6 +261,16 @@ def compile_kernels():
                    fixed=[False, False, True])
     e.wet()
     e.run(2)
+    # the YADE liquid engine's kernel, on the same pairs and bridges
+    v = e.verlet
+    w = e.walls
+    npair = len(v.i)
+    cnt = np.zeros(npair, dtype=np.int64)
+    K.liquid_forces(v.i, v.j, e.pos, e.vel, e.radii, e.fixed, w.points, w.normals, w.velocities,
+                    *bridge_arrays(e.bridges), cnt, cnt.copy(), np.zeros((npair, 3)),
+                    np.zeros(npair), np.zeros(npair), np.zeros((e.n + len(w), 3)),
+                    np.zeros(e.n, dtype=np.bool_), np.zeros(e.n, dtype=np.int64),
+                    np.zeros((e.n, 3)), np.zeros(e.n, dtype=np.int64), *e._prm())
     return time.perf_counter() - t0
 
 

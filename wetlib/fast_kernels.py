@@ -205,10 +205,62 @@ def sphere_pairs(pos, radii, cut, period_y):
     return ii, js
 
 
+# ---------------------------------------------------------------------------- pair geometry
+@njit(cache=True, inline="always", error_model="numpy")
+def _separation(i, j, pos, period_y):
+    """x_j - x_i, the minimum image along y when period_y > 0."""
+    d0 = pos[j, 0] - pos[i, 0]
+    d1 = pos[j, 1] - pos[i, 1]
+    d2 = pos[j, 2] - pos[i, 2]
+    if period_y > 0:
+        d1 -= period_y * np.rint(d1 / period_y)
+    return d0, d1, d2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _sphere_gap(d0, d1, d2, dd, Ri, Rj):
+    """Gap and unit normal of two spheres at separation d (dd = |d|^2)."""
+    dist = math.sqrt(dd)
+    s = dist if dist > 0 else 1.0
+    return dist - Ri - Rj, d0 / s, d1 / s, d2 / s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _wall_gap(i, w, pos, Ri, wpts, wnrm):
+    """Gap of sphere i to wall w and the pair normal (from i to the wall: minus the wall's)."""
+    delta = ((pos[i, 0] - wpts[w, 0]) * wnrm[w, 0] + (pos[i, 1] - wpts[w, 1]) * wnrm[w, 1]
+             + (pos[i, 2] - wpts[w, 2]) * wnrm[w, 2]) - Ri
+    return delta, -wnrm[w, 0], -wnrm[w, 1], -wnrm[w, 2]
+
+
+# -------------------------------------------------------------------------- liquid layer
+@njit(cache=True, inline="always", error_model="numpy")
+def _bridge(k, delta, vn, Ri, Rj, wall, alive, Vb, Rb, lam, d_rupt, formed, ruptured, prm, flg):
+    """Life cycle of pair k's bridge at gap delta (rupture, then formation: as
+    bridges.LiquidBridges.update), then its (f_c, f_v). Every compiled engine's liquid layer:
+    the fast engine's step and the YADE liquid engine (`liquid_forces`) both call this."""
+    if alive[k] and delta > d_rupt[k]:
+        alive[k] = False
+        ruptured[k] += 1
+    if flg[F_WETTED] and not alive[k] and delta <= 0.0 and (flg[F_WET_WALLS] or not wall):
+        alive[k] = True
+        Vb[k] = prm[P_VB0]
+        Rb[k], lam[k] = bridge_constants(Ri, Rj, wall, prm[P_VB0], prm[P_LAMC])
+        d_rupt[k] = prm[P_DRUPT0]
+        formed[k] += 1
+    fc = fv = 0.0
+    if alive[k]:
+        if prm[P_XI] > 0:
+            fc = capillary_force(delta, Rb[k], prm[P_XI], lam[k], d_rupt[k])
+        if prm[P_ETA] > 0:
+            fv = viscous_force(delta, vn, Rb[k], prm[P_ETA], prm[P_DELTA0])
+    return fc, fv
+
+
 # ---------------------------------------------------------------------------------- step
 @njit(cache=True, inline="always", error_model="numpy")
-def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, Rb, lam,
-          d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, prm, flg, n):
+def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, Vb, Rb,
+          lam, d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, prm, flg, n):
     """Forces of pair k (on j; i gets the opposite), written into pair arrays only.
 
     Returns 0 (no force: fj is not written), 1 (a bridge only) or 2 (a contact, with torques).
@@ -219,19 +271,13 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
     Ri = radii[i]
     if wall:
         w = j - n
-        n0, n1, n2 = -wnrm[w, 0], -wnrm[w, 1], -wnrm[w, 2]
-        delta = ((pos[i, 0] - wpts[w, 0]) * wnrm[w, 0] + (pos[i, 1] - wpts[w, 1]) * wnrm[w, 1]
-                 + (pos[i, 2] - wpts[w, 2]) * wnrm[w, 2]) - Ri
+        delta, n0, n1, n2 = _wall_gap(i, w, pos, Ri, wpts, wnrm)
         Rj = np.inf
         vj0, vj1, vj2 = wvel[w, 0], wvel[w, 1], wvel[w, 2]
         wj0 = wj1 = wj2 = 0.0
         b0, b1, b2 = (Ri + delta) * n0, (Ri + delta) * n1, (Ri + delta) * n2
     else:
-        d0 = pos[j, 0] - pos[i, 0]
-        d1 = pos[j, 1] - pos[i, 1]
-        d2 = pos[j, 2] - pos[i, 2]
-        if prm[P_PERIOD] > 0:
-            d1 -= prm[P_PERIOD] * np.rint(d1 / prm[P_PERIOD])
+        d0, d1, d2 = _separation(i, j, pos, prm[P_PERIOD])
         dd = d0 * d0 + d1 * d1 + d2 * d2
         rr = Ri + radii[j]
         # an idle pair (apart, no bridge, no spring to clear, nothing recorded) ends here, before
@@ -241,11 +287,8 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
                 and not (flg[F_WET] and alive[k])):
             fj[k, 0] = fj[k, 1] = fj[k, 2] = 0.0
             return 0
-        dist = math.sqrt(dd)
-        s = dist if dist > 0 else 1.0
-        n0, n1, n2 = d0 / s, d1 / s, d2 / s
         Rj = radii[j]
-        delta = dist - Ri - Rj
+        delta, n0, n1, n2 = _sphere_gap(d0, d1, d2, dd, Ri, Rj)
         vj0, vj1, vj2 = vel[j, 0], vel[j, 1], vel[j, 2]
         wj0, wj1, wj2 = angvel[j, 0], angvel[j, 1], angvel[j, 2]
         b0, b1, b2 = d0, d1, d2
@@ -296,21 +339,8 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
     F = fn
     fc = fv = 0.0
     if flg[F_WET]:
-        # bridge life cycle: rupture, then formation (bridges.LiquidBridges.update)
-        if alive[k] and delta > d_rupt[k]:
-            alive[k] = False
-            ruptured[k] += 1
-        if (flg[F_WETTED] and not alive[k] and delta <= 0.0
-                and (flg[F_WET_WALLS] or not wall)):
-            alive[k] = True
-            Rb[k], lam[k] = bridge_constants(Ri, Rj, wall, prm[P_VB0], prm[P_LAMC])
-            d_rupt[k] = prm[P_DRUPT0]
-            formed[k] += 1
-        if alive[k]:
-            if prm[P_XI] > 0:
-                fc = capillary_force(delta, Rb[k], prm[P_XI], lam[k], d_rupt[k])
-            if prm[P_ETA] > 0:
-                fv = viscous_force(delta, vn, Rb[k], prm[P_ETA], prm[P_DELTA0])
+        fc, fv = _bridge(k, delta, vn, Ri, Rj, wall, alive, Vb, Rb, lam, d_rupt, formed,
+                         ruptured, prm, flg)
         F = fn + fc + fv
     active = 2 if contact else (1 if flg[F_WET] and alive[k] else 0)
     if active:
@@ -372,8 +402,8 @@ def _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, dt, n, out):
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii, inv_m, inv_I,
-              g_mobile, ext, wpts, wnrm, wvel, ref_pos, ref_wpts, u, n_prev, alive, Rb, lam,
-              d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, eterm, wall_force, acc, prm, flg):
+              g_mobile, ext, wpts, wnrm, wvel, ref_pos, ref_wpts, u, n_prev, alive, Vb, Rb,
+              lam, d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, eterm, wall_force, acc, prm, flg):
     """Advance up to n_steps; return the steps done (fewer when the neighbour list must be
     rebuilt: something moved more than half the skin since the last build).
 
@@ -401,7 +431,7 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
         record = rec if step == n_steps - 1 else rec[:0]
         for k in prange(npair):
             cflag[k] = _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev,
-                             alive, Rb, lam, d_rupt, formed, ruptured, fj, ti, tj, cflag,
+                             alive, Vb, Rb, lam, d_rupt, formed, ruptured, fj, ti, tj, cflag,
                              record, esc, prm, flg, n)
         for w in range(nw):
             wall_force[w, 0] = wall_force[w, 1] = wall_force[w, 2] = 0.0
@@ -472,3 +502,65 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
             wpts[w, 2] += wvel[w, 2] * dt
         done += 1
     return done
+
+
+@njit(cache=True, error_model="numpy")
+def liquid_forces(I, J, pos, vel, radii, fixed, wpts, wnrm, wvel, alive, Vb, Rb, lam, d_rupt,
+                  formed, ruptured, fpair, fc, fv, tot, held, body, body_f, stale, prm, flg):
+    """The YADE liquid engine's step: each pair's bridge life cycle and normal bridge force
+    (fc, fv per pair; fpair: the force on j), summed per body into tot (particles, then walls).
+    Returns (m, s): body[:m] are the mobile spheres with a nonzero force and body_f[:m] their
+    forces, stale[:s] the spheres that had one at the last call (held[p]) and have none now:
+    what is handed to YADE, packed so that Python converts no more than it must.
+
+    Serial (YADE steps on one thread). The sums run over the pairs' i sides in pair order,
+    then their j sides: the order of neighbours.pair_sum (np.bincount) that the NumPy
+    liquid layer uses.
+    """
+    n = pos.shape[0]
+    period = prm[P_PERIOD]
+    for k in range(I.shape[0]):
+        i, j = I[k], J[k]
+        Ri = radii[i]
+        wall = j >= n
+        if wall:
+            w = j - n
+            delta, n0, n1, n2 = _wall_gap(i, w, pos, Ri, wpts, wnrm)
+            Rj = np.inf
+            vj0, vj1, vj2 = wvel[w, 0], wvel[w, 1], wvel[w, 2]
+        else:
+            d0, d1, d2 = _separation(i, j, pos, period)
+            dd = d0 * d0 + d1 * d1 + d2 * d2
+            rr = Ri + radii[j]
+            # apart without a bridge: none can form (margin as in _pair), no force
+            if not alive[k] and dd > rr * rr * (1.0 + 1e-9):
+                fc[k] = fv[k] = 0.0
+                fpair[k, 0] = fpair[k, 1] = fpair[k, 2] = 0.0
+                continue
+            Rj = radii[j]
+            delta, n0, n1, n2 = _sphere_gap(d0, d1, d2, dd, Ri, Rj)
+            vj0, vj1, vj2 = vel[j, 0], vel[j, 1], vel[j, 2]
+        vn = (vj0 - vel[i, 0]) * n0 + (vj1 - vel[i, 1]) * n1 + (vj2 - vel[i, 2]) * n2
+        fc[k], fv[k] = _bridge(k, delta, vn, Ri, Rj, wall, alive, Vb, Rb, lam, d_rupt, formed,
+                               ruptured, prm, flg)
+        F = fc[k] + fv[k]
+        fpair[k, 0], fpair[k, 1], fpair[k, 2] = F * n0, F * n1, F * n2
+    tot[:, :] = 0.0
+    for k in range(I.shape[0]):
+        for a in range(3):
+            tot[I[k], a] -= fpair[k, a]
+    for k in range(I.shape[0]):
+        for a in range(3):
+            tot[J[k], a] += fpair[k, a]
+    m = s = 0
+    for p in range(n):
+        has = not fixed[p] and (tot[p, 0] != 0.0 or tot[p, 1] != 0.0 or tot[p, 2] != 0.0)
+        if has:
+            body[m] = p
+            body_f[m, 0], body_f[m, 1], body_f[m, 2] = tot[p, 0], tot[p, 1], tot[p, 2]
+            m += 1
+        elif held[p]:
+            stale[s] = p
+            s += 1
+        held[p] = has
+    return m, s

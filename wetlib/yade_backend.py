@@ -2,9 +2,11 @@
 
 The scene is built through YADE's Python API. Contacts: ViscElMat +
 Law2_ScGeom_ViscElPhys_Basic. Liquid bridges: `LiquidEngine`, a PyRunner placed
-after InteractionLoop and before NewtonIntegrator, that gathers positions (and
-velocities when eta > 0) in bulk, runs wetlib's bridge life cycle and force law,
-and applies the normal forces through O.forces. A dry scene has no PyRunner.
+after InteractionLoop and before NewtonIntegrator, that reads positions (and
+velocities when eta > 0) in bulk, runs the fast engine's compiled liquid layer
+(neighbour cells, bridge life cycle, force law, sums per body: one definition of
+the law for every engine) and hands the normal forces to YADE through O.forces.
+A dry scene has no PyRunner.
 
 Multi-rate: with numerics.bridge_every = k > 1 the bridge forces are recomputed
 every k steps and held in between with O.forces.setPermF; k = 1 is exact.
@@ -14,11 +16,17 @@ from __future__ import annotations
 import math
 import sys
 import time
+from array import array
 
 import numpy as np
 
+from collections import deque
+from itertools import repeat
+
+from . import fast_kernels as K
 from .bridges import LiquidBridges
-from .neighbours import VerletList, pair_geometry, pair_sum
+from .fast import CellList, bridge_arrays, law_vectors
+from .neighbours import pair_geometry
 from .backends import Frame, walls_of
 from .errors import BlowUp
 from .scenes import SceneSpec
@@ -53,7 +61,13 @@ def _gather(vecs, n):
 
 
 class LiquidEngine:
-    """Python-side liquid-bridge force engine (see module docstring)."""
+    """Python-side liquid-bridge force engine (see module docstring).
+
+    Each call: one bulk read of the positions (and velocities when eta > 0), one compiled
+    kernel (fast_kernels.liquid_forces: the bridge life cycle, the force law and the sums per
+    body, the same code as the fast engine's step), then the forces handed to YADE. The
+    neighbour list is the fast engine's compiled cell list with a Verlet skin.
+    """
 
     def __init__(self, spec: SceneSpec, states, delta0):
         self.spec = spec
@@ -65,25 +79,35 @@ class LiquidEngine:
         self.wall_bodies = []     # (state of one YADE body of the wall, point - body position)
         self.every = int(spec.params.numerics.bridge_every)
         self.need_vel = spec.params.liquid.eta > 0
+        self.delta0 = delta0
         self.bridges = LiquidBridges(spec.params.liquid, delta0, self.n)
         d_mean = 2 * float(self.radii[~self.fixed].mean())
         fixed = self.fixed
         n = self.n
         reach = self.bridges.d_rupt_max() if self.bridges.V_b0 is not None else 0.0
-        self.verlet = VerletList(self.radii, reach, spec.params.numerics.skin_rel * d_mean,
-                                 spec.period_y,
-                                 pair_filter=lambda i, j: ~(fixed[i] & fixed[np.minimum(j, n - 1)] & (j < n)))
-        self.held = np.zeros(0, dtype=np.int64)   # bodies holding a permanent bridge force
+        self.verlet = CellList(self.radii, reach, spec.params.numerics.skin_rel * d_mean,
+                               spec.period_y,
+                               pair_filter=lambda i, j: ~(fixed[i] & fixed[np.minimum(j, n - 1)] & (j < n)))
+        self.tot = np.zeros((n + len(self.walls), 3))
+        self.wall_force = self.tot[n:]
+        # the bodies given a force and those forces (mobile spheres only: YADE moves no fixed body)
+        # (held: a body got a force at the last call; stale: those to be zeroed now)
+        self.body = np.zeros(n, dtype=np.int64)
+        self.body_f = np.zeros((n, 3))
+        self.held = np.zeros(n, dtype=bool)
+        self.stale = np.zeros(n, dtype=np.int64)
         self.prev = None                          # (iteration, positions) of the last call
+        self.used = None                          # (positions, velocities) the last call used
         self.timers = None                        # dict phase -> seconds, when profiling
-        self.last = None
         self.calls = 0
         self.error = None                         # an exception raised inside YADE's step
 
     def _positions(self):
-        """Positions of the n spheres: YADE's C++ coordsAndDisplacements, one call per axis
-        (2.5x faster than reading Vector3s; the spheres are bodies 0..n-1)."""
-        return np.array([_yu.coordsAndDisplacements(ax)[0] for ax in range(3)]).T[:self.n]
+        """Positions of the n spheres (bodies 0..n-1): YADE's C++ coordsAndDisplacements, one
+        call per axis (2.5x faster than reading Vector3s), its lists converted through
+        array.array (faster than np.array on a list of floats; measured 170 against 235 us)."""
+        axes = [np.frombuffer(array("d", _yu.coordsAndDisplacements(ax)[0]), float) for ax in range(3)]
+        return np.ascontiguousarray(np.array(axes)[:, :self.n].T)
 
     def _velocities(self, pos):
         """v(t - dt/2) = (x(t) - x(t - dt)) / dt: exact for YADE's leapfrog up to round-off
@@ -96,7 +120,9 @@ class LiquidEngine:
         self.prev = (it, pos)
         return vel
 
-    def _geometry(self):
+    def _read_state(self):
+        """Positions and velocities of the spheres and walls now; the neighbour list and the
+        bridge table follow them (rebuilt and remapped when something moved skin / 2)."""
         pos = self._positions()
         vel = self._velocities(pos) if self.need_vel else np.zeros_like(pos)
         for w, (st, offset) in enumerate(self.wall_bodies):
@@ -104,15 +130,46 @@ class LiquidEngine:
             self.walls.points[w] = (p[0] + offset[0], p[1] + offset[1], p[2] + offset[2])
             self.walls.velocities[w] = (v[0], v[1], v[2])
         if self.verlet.update(pos, self.walls):
+            self._collect_counts()
             self.bridges.on_rebuild(self.verlet.keys(self.n, len(self.walls)))
+            npair = len(self.verlet.i)
+            self.fpair = np.zeros((npair, 3))
+            self.fc, self.fv = np.zeros(npair), np.zeros(npair)
+            self.formed = np.zeros(npair, dtype=np.int64)
+            self.ruptured = np.zeros(npair, dtype=np.int64)
+        self.used = (pos, vel)
+        return pos, vel
+
+    def _collect_counts(self):
+        """Bridge events counted per pair in the kernel, summed before the pairs change."""
+        if getattr(self, "formed", None) is not None:
+            self.bridges.n_formed += int(self.formed.sum())
+            self.bridges.n_ruptured += int(self.ruptured.sum())
+            self.formed[:] = 0
+            self.ruptured[:] = 0
+
+    def wet(self, V_solid):
+        pos, vel = self._read_state()
+        self.bridges.wet(self.geometry(pos, vel), V_solid)
+        self.verlet.reach = max(self.verlet.reach, self.bridges.d_rupt_max())
+        self.verlet.ref_pos = None          # force a rebuild with the bridge reach
+        self._read_state()
+        self.prm, self.flg = law_vectors(self.spec.params, O.dt, self.delta0, self.bridges,
+                                         float(self.spec.period_y or 0.0), 0.5 * self.verlet.skin)
+
+    def geometry(self, pos, vel):
+        """The pairs' gap, normal and branch (NumPy; for wetting and the output rows)."""
         return pair_geometry(self.verlet.i, self.verlet.j, pos, vel, None, self.radii,
                              self.walls, self.spec.period_y, need_tangential=False)
 
-    def wet(self, V_solid):
-        g = self._geometry()
-        self.bridges.wet(g, V_solid)
-        self.verlet.reach = max(self.verlet.reach, self.bridges.d_rupt_max())
-        self.verlet.ref_pos = None          # force a rebuild with the bridge reach
+    @property
+    def last(self):
+        """The last call's pair geometry and bridge forces (built on demand at output rows)."""
+        if self.used is None:
+            return None
+        self._collect_counts()
+        return dict(g=self.geometry(*self.used), fc=self.fc.copy(), fv=self.fv.copy(),
+                    alive=self.bridges.table["alive"].copy())
 
     def _tick(self, phase, t0):
         """Accumulate the time of one phase when profiling (self.timers is a dict)."""
@@ -135,32 +192,29 @@ class LiquidEngine:
         # YADE's PyRunner calls this every k-th step (iterPeriod = k)
         self.calls += 1
         t = time.perf_counter() if self.timers is not None else 0.0
-        g = self._geometry()
-        t = self._tick("gather + neighbours + geometry", t)
-        fc, fv = self.bridges.forces(g)
-        t = self._tick("bridge life cycle + force law", t)
-        fj = (fc + fv)[:, None] * g.n
-        tot = pair_sum(g.i, g.j, -fj, fj, self.n + len(self.walls))
-        self.last = dict(g=g, fc=fc, fv=fv, alive=self.bridges.table["alive"].copy())
-        self.wall_force = tot[self.n:]
-        body = np.nonzero(np.any(tot[:self.n] != 0.0, axis=1))[0]
-        t = self._tick("sum per body", t)
-        self._apply(body, tot)
+        pos, vel = self._read_state()
+        t = self._tick("state reads + neighbours", t)
+        v, w = self.verlet, self.walls
+        m, s = K.liquid_forces(v.i, v.j, pos, vel, self.radii, self.fixed, w.points,
+                               w.normals, w.velocities, *bridge_arrays(self.bridges),
+                               self.formed, self.ruptured, self.fpair, self.fc, self.fv,
+                               self.tot, self.held, self.body, self.body_f, self.stale,
+                               self.prm, self.flg)
+        t = self._tick("compiled bridge kernel", t)
+        self._apply(self.body[:m].tolist(), self.body_f[:m].tolist(), self.stale[:s].tolist())
         self._tick("O.forces calls", t)
 
-    def _apply(self, body, tot):
+    def _apply(self, body, forces, stale):
+        """Hand the forces to YADE: addF at k = 1 (YADE resets forces every step), setPermF
+        held over k > 1 steps, and zeroed for the bodies that lost theirs. map() over the
+        bound method with lists: the cheapest of the Python API's ways (`make bench` measures
+        them all: results/bench/handover.csv)."""
         if self.every == 1:
-            addF = O.forces.addF
-            for b, f in zip(body.tolist(), tot[body].tolist()):
-                addF(b, f)
+            deque(map(O.forces.addF, body, forces), 0)
         else:
             setP = O.forces.setPermF
-            stale = np.setdiff1d(self.held, body, assume_unique=True)
-            for b in stale.tolist():
-                setP(b, Vector3(0, 0, 0))
-            for b, f in zip(body.tolist(), tot[body].tolist()):
-                setP(b, Vector3(f[0], f[1], f[2]))
-            self.held = body
+            deque(map(setP, stale, repeat((0.0, 0.0, 0.0), len(stale))), 0)
+            deque(map(setP, body, forces), 0)
 
 
 class YadeBackend:
@@ -371,8 +425,8 @@ class YadeBackend:
         branch = np.where(is_wall[:, None], s["cp"] - s["pos"][i], d)
         out = {"i": i, "j": j, "branch": branch, "f_contact": s["f"],
                "contact": np.ones(len(i), dtype=bool), "delta": s["delta"]}
-        if self.liquid is not None and self.liquid.last is not None:
-            L = self.liquid.last
+        L = None if self.liquid is None else self.liquid.last
+        if L is not None:
             g = L["g"]
             out["i"] = np.concatenate([i, g.i])
             out["j"] = np.concatenate([j, g.j])
@@ -392,7 +446,9 @@ class YadeBackend:
             for b in ids:
                 f = O.forces.f(b)
                 out[w] += (f[0], f[1], f[2])
-        return out    # O.forces.f includes the bridge forces the liquid engine put on walls
+        if self.liquid is not None:     # bridge forces on walls (wet_walls): not given to YADE
+            out += self.liquid.wall_force
+        return out
 
     def set_wall_speed_factor(self, f):
         """Moving walls at f x their nominal velocity (the compression plate's ramp)."""
