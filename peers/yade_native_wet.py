@@ -6,7 +6,8 @@ pair values (ViscElMat combines two materials in series: each gets twice the pai
 capillary laws have no exponential law and no force in contact (see FACTS), so this row does
 the same work per pair as ours (a bridge on every contact, held to rupture), not the same law.
 Prints one JSON line: timed seconds, interactions (real) before and after the timed steps,
-and the live bridges (liqBridgeActive) after them.
+the bridges after them (liqBridgeCreated) and of those the ones stretched beyond contact
+(liqBridgeActive: where YADE's capillary force acts).
 """
 import json
 import math
@@ -53,9 +54,10 @@ def main(path, steps, warmup):
         O.step()
     wall = time.perf_counter() - t0
     after = sum(1 for i in O.interactions if i.isReal)
-    bridges = sum(1 for i in O.interactions if i.isReal and i.phys.liqBridgeActive)
+    bridges = sum(1 for i in O.interactions if i.isReal and i.phys.liqBridgeCreated)
+    stretched = sum(1 for i in O.interactions if i.isReal and i.phys.liqBridgeActive)
     print(json.dumps({"wall_s": wall, "pairs_before": before, "pairs_after": after,
-                      "bridges_after": bridges}))
+                      "bridges_after": bridges, "stretched_after": stretched}))
 
 
 if __name__ == "__main__":

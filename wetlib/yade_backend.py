@@ -427,17 +427,40 @@ class YadeBackend:
                "contact": np.ones(len(i), dtype=bool), "delta": s["delta"]}
         L = None if self.liquid is None else self.liquid.last
         if L is not None:
-            g = L["g"]
-            out["i"] = np.concatenate([i, g.i])
-            out["j"] = np.concatenate([j, g.j])
-            out["branch"] = np.concatenate([branch, g.branch])
-            z = np.zeros((len(i), 3))
-            out["f_contact"] = np.concatenate([s["f"], np.zeros((len(g.i), 3))])
-            out["f_capillary"] = np.concatenate([z, L["fc"][:, None] * g.n])
-            out["f_viscous"] = np.concatenate([z, L["fv"][:, None] * g.n])
-            out["contact"] = np.concatenate([out["contact"], np.zeros(len(g.i), bool)])
-            out["delta"] = np.concatenate([s["delta"], g.delta])
-            out["bridge"] = np.concatenate([np.zeros(len(i), bool), L["alive"]])
+            out = self._merge_liquid(out, L)
+        return out
+
+    def _merge_liquid(self, yd, L):
+        """One row per force carrier (the Frame contract): each YADE contact joins the liquid
+        engine's row of the same pair (key i M + j, i < j for spheres), where it takes YADE's
+        current branch and gap; contacts without a liquid row (fixed-fixed) are appended."""
+        g = L["g"]
+        n, M = self.n, self.n + len(self.spec.walls)
+        i, j, f, branch = yd["i"].copy(), yd["j"].copy(), yd["f_contact"].copy(), yd["branch"].copy()
+        swap = (j < n) & (i > j)                 # YADE's id1 > id2: our pair is (j, i)
+        i[swap], j[swap] = j[swap], i[swap]
+        f[swap], branch[swap] = -f[swap], -branch[swap]
+        keys = g.i * M + g.j                      # sorted: the neighbour list is in key order
+        at = np.searchsorted(keys, i * M + j)
+        found = at < len(keys)
+        found[found] &= keys[at[found]] == (i * M + j)[found]
+        q = at[found]
+        extra = ~found
+        out = {"i": np.concatenate([g.i, i[extra]]), "j": np.concatenate([g.j, j[extra]]),
+               "branch": np.concatenate([g.branch, branch[extra]]),
+               "delta": np.concatenate([g.delta, yd["delta"][extra]])}
+        out["branch"][q], out["delta"][q] = branch[found], yd["delta"][found]
+        m = len(out["i"])
+        out["f_contact"] = np.zeros((m, 3))
+        out["f_contact"][q] = f[found]
+        out["f_contact"][len(keys):] = f[extra]
+        out["contact"] = np.zeros(m, dtype=bool)
+        out["contact"][q] = True
+        out["contact"][len(keys):] = True
+        z = np.zeros((int(extra.sum()), 3))
+        out["f_capillary"] = np.concatenate([L["fc"][:, None] * g.n, z])
+        out["f_viscous"] = np.concatenate([L["fv"][:, None] * g.n, z])
+        out["bridge"] = np.concatenate([L["alive"], np.zeros(len(z), bool)])
         return out
 
     def wall_forces(self):
