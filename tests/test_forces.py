@@ -89,6 +89,29 @@ def test_rotate_spring_keeps_vector_tangential():
     assert np.linalg.norm(ur) == pytest.approx(1e-6, rel=1e-5)
 
 
+def test_capillary_law_object_is_the_functions_and_bounds_its_energy():
+    """CapillaryLaw bundles the law: its bridge constants, force and pull-off work are those of
+    the functions, bit for bit, and its energy bound exceeds what one bridge can give (the
+    work from full contact, delta = -R, out to rupture) for wall and unequal-sphere bridges."""
+    from wetlib.params import Liquid
+    liq = Liquid(gamma_s=0.072, theta=0.3, lambda_c=0.8)
+    law = F.CapillaryLaw.of(liq)
+    assert (law.xi, law.lambda_c, law.theta) == (liq.xi, 0.8, 0.3)
+    Ri = np.array([R, R, 0.8 * R])
+    Rj = np.array([R, np.inf, 1.2 * R])
+    V_b = np.array([1e-12, 2e-12, 5e-13])
+    Rb, lam, d_rupt = law.constants(Ri, Rj, V_b)
+    assert np.array_equal(Rb, F.bridge_radius(Ri, Rj))
+    assert np.array_equal(lam, F.decay_length(V_b, Rb, F.size_ratio(Ri, Rj), 0.8))
+    assert np.array_equal(d_rupt, F.rupture_distance(V_b, 0.3))
+    delta = np.array([-1e-6, 3e-5, 2e-4])
+    assert np.array_equal(law.force(delta, Rb, lam, d_rupt), F.capillary_force(delta, Rb, liq.xi, lam, d_rupt))
+    for k in range(3):
+        x = np.linspace(-Ri[k], d_rupt[k], 400001)
+        work = np.trapz(-law.force(x, Rb[k], lam[k], d_rupt[k]), x)
+        assert law.pulloff_work(Rb[k], lam[k], d_rupt[k]) < work < law.energy_bound(1.2 * R, V_b[k])
+
+
 def test_pulloff_work_formula():
     lam, d_rupt = 2e-5, 1e-4
     x = np.linspace(0, d_rupt, 200001)

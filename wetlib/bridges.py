@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .forces import (bridge_radius, capillary_force, decay_length, rupture_distance,
-                     size_ratio, viscous_force)
+from .forces import CapillaryLaw, viscous_force
 from .neighbours import PairGeometry, PairTable
 from .errors import ParameterError
 from .params import Liquid
@@ -24,7 +23,7 @@ class LiquidBridges:
         self.liquid = liquid
         self.delta0 = float(delta0)
         self.n_particles = n_particles
-        self.xi = liquid.xi
+        self.law = CapillaryLaw.of(liquid)
         self.wetted = False
         self.V_b0 = liquid.V_b
         self.n_formed = 0
@@ -37,7 +36,7 @@ class LiquidBridges:
         """Longest reach of a bridge beyond contact (sets the neighbour-list reach)."""
         if self.V_b0 is None:
             raise RuntimeError("V_b0 is known only after wetting")
-        return float(rupture_distance(self.V_b0, self.liquid.theta))
+        return float(self.law.reach(self.V_b0))
 
     def on_rebuild(self, keys):
         self.table.remap(keys)
@@ -66,13 +65,10 @@ class LiquidBridges:
         t = self.table
         if not new.any():
             return
-        R = bridge_radius(g.Ri[new], g.Rj[new])
         t["alive"][new] = True
         t["V_b"][new] = self.V_b0
-        t["R"][new] = R
-        t["lam"][new] = decay_length(self.V_b0, R, size_ratio(g.Ri[new], g.Rj[new]),
-                                     self.liquid.lambda_c)
-        t["d_rupt"][new] = rupture_distance(self.V_b0, self.liquid.theta)
+        t["R"][new], t["lam"][new], t["d_rupt"][new] = self.law.constants(g.Ri[new], g.Rj[new],
+                                                                        t["V_b"][new])
         self.n_formed += int(new.sum())
 
     def update(self, g: PairGeometry):
@@ -92,8 +88,8 @@ class LiquidBridges:
         alive = self.update(g)
         t = self.table
         zero = np.zeros(len(g.delta))
-        fc = (np.where(alive, capillary_force(g.delta, t["R"], self.xi, t["lam"], t["d_rupt"]), 0.0)
-              if self.xi > 0 else zero)
+        fc = (np.where(alive, self.law.force(g.delta, t["R"], t["lam"], t["d_rupt"]), 0.0)
+              if self.law.xi > 0 else zero)
         fv = (np.where(alive, viscous_force(g.delta, g.vn, t["R"], self.liquid.eta, self.delta0), 0.0)
               if self.liquid.eta > 0 else zero)
         return fc, fv

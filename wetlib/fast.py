@@ -261,9 +261,13 @@ def compile_kernels():
                    fixed=[False, False, True])
     e.wet()
     e.run(2)
-    # the YADE liquid engine's kernel, on the same pairs and bridges
+    # the YADE liquid engine's kernels, on the same pairs and bridges (its axes are buffers of
+    # array.array, as yade_backend reads them)
+    from array import array
     v = e.verlet
     w = e.walls
+    x = [np.frombuffer(array("d", e.pos[:, a].tolist()), float) for a in range(3)]
+    K.liquid_state(*x, e.pos.copy(), e.pos.copy(), e.vel.copy(), 1e-8, e.pos, w.points, w.points)
     npair = len(v.i)
     cnt = np.zeros(npair, dtype=np.int64)
     K.liquid_forces(v.i, v.j, e.pos, e.vel, e.radii, e.fixed, w.points, w.normals, w.velocities,

@@ -505,6 +505,32 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
 
 
 @njit(cache=True, error_model="numpy")
+def liquid_state(x, y, z, pos, prev, vel, tau, ref_pos, wpts, ref_wpts):
+    """The YADE liquid engine's state read: pos[p] = (x, y, z)[p] for the spheres; when tau > 0
+    the velocities (pos - prev) / tau; prev = pos. Returns how far things moved since the
+    neighbour list was built (largest sphere displacement + largest wall displacement, as
+    neighbours.VerletList.needs_rebuild)."""
+    m2 = 0.0
+    for p in range(pos.shape[0]):
+        pos[p, 0], pos[p, 1], pos[p, 2] = x[p], y[p], z[p]
+        for a in range(3):
+            if tau > 0:
+                vel[p, a] = (pos[p, a] - prev[p, a]) / tau
+            prev[p, a] = pos[p, a]
+        d0 = pos[p, 0] - ref_pos[p, 0]
+        d1 = pos[p, 1] - ref_pos[p, 1]
+        d2 = pos[p, 2] - ref_pos[p, 2]
+        m2 = max(m2, d0 * d0 + d1 * d1 + d2 * d2)
+    mw2 = 0.0
+    for w in range(wpts.shape[0]):
+        d0 = wpts[w, 0] - ref_wpts[w, 0]
+        d1 = wpts[w, 1] - ref_wpts[w, 1]
+        d2 = wpts[w, 2] - ref_wpts[w, 2]
+        mw2 = max(mw2, d0 * d0 + d1 * d1 + d2 * d2)
+    return math.sqrt(m2) + math.sqrt(mw2)
+
+
+@njit(cache=True, error_model="numpy")
 def liquid_forces(I, J, pos, vel, radii, fixed, wpts, wnrm, wvel, alive, Vb, Rb, lam, d_rupt,
                   formed, ruptured, fpair, fc, fv, tot, held, body, body_f, stale, prm, flg):
     """The YADE liquid engine's step: each pair's bridge life cycle and normal bridge force

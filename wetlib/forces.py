@@ -1,7 +1,8 @@
 """The force law, written once and vectorised over pairs (SPEC sections 2-4).
 
-Both backends call these functions: the NumPy reference engine for every term,
-the YADE engine for the liquid terms (YADE's C++ does the contact law).
+The NumPy reference engine calls these for every term; the compiled twin of each
+(fast_kernels.py: the fast engine and YADE's liquid engine) is held equal to it by the tests.
+The capillary law is one object, `CapillaryLaw`.
 
 Scalar normal forces use one convention: **repulsive positive**. The force on
 particle j is F n and on particle i is -F n, n the unit vector from i to j.
@@ -10,6 +11,7 @@ A wall is the "j" of its pair, with radius R_j = inf.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -148,6 +150,47 @@ def capillary_force(delta, R, xi, lam, d_rupt):
     lam = np.asarray(lam, dtype=float)
     f = -xi * np.asarray(R, dtype=float) * np.exp(-np.maximum(delta, 0.0) / lam)
     return np.where(delta <= d_rupt, f, 0.0)
+
+
+@dataclass(frozen=True)
+class CapillaryLaw:
+    """The capillary bridge law as one object (SPEC section 3): its constants, a new bridge's
+    constants (R, lambda, d_rupt) from its liquid volume, its force, its reach and the bound on
+    the energy one bridge can give (what the energy guard counts). Every engine takes its
+    bridges from this (the compiled twin in fast_kernels is held equal to it by the tests), so
+    that a change of the law is a change here.
+
+    Volumes are per bridge: `constants` takes each bridge's V_b, which the bridge table keeps.
+    """
+    xi: float          # N/m, 2 pi gamma_s cos(theta)
+    lambda_c: float    # prefactor c of lambda = c h(r) sqrt(V_b / R)
+    theta: float       # rad, contact angle
+
+    @classmethod
+    def of(cls, liquid):
+        return cls(liquid.xi, liquid.lambda_c, liquid.theta)
+
+    def reach(self, V_b):
+        """d_rupt: how far beyond contact a bridge of volume V_b holds."""
+        return rupture_distance(V_b, self.theta)
+
+    def constants(self, Ri, Rj, V_b):
+        """(R, lambda, d_rupt) of bridges of volume V_b between radii Ri and Rj (inf: a wall)."""
+        R = bridge_radius(Ri, Rj)
+        return R, decay_length(V_b, R, size_ratio(Ri, Rj), self.lambda_c), self.reach(V_b)
+
+    def force(self, delta, R, lam, d_rupt):
+        """Capillary force at gap delta (negative: attractive)."""
+        return capillary_force(delta, R, self.xi, lam, d_rupt)
+
+    def pulloff_work(self, R, lam, d_rupt):
+        return pulloff_work(self.xi, R, lam, d_rupt)
+
+    def energy_bound(self, R_max, V_b):
+        """More than any one bridge of volume V_b on grains up to R_max can give:
+        xi R_max (d_rupt + R_max), its largest force over its contact and stretch range."""
+        d_rupt = 0.0 if V_b is None else float(self.reach(V_b))
+        return self.xi * R_max * (d_rupt + R_max)
 
 
 def lubrication_coefficient(R, eta, delta, delta0):

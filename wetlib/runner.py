@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from . import __version__, measures
-from .forces import bridge_radius, decay_length, rupture_distance
+from .forces import CapillaryLaw
 from . import rundir
 from .errors import BlowUp
 from .rundir import write_json
@@ -70,9 +70,9 @@ def derived_quantities(spec: SceneSpec, be):
     V_b0 = be.V_b0
     if V_b0 is not None:
         out["V_b"] = V_b0
-        out["d_rupt"] = float(rupture_distance(V_b0, p.liquid.theta))
-        out["lambda_equal_mean_pair"] = float(decay_length(V_b0, float(bridge_radius(R_mean, R_mean)),
-                                                           1.0, p.liquid.lambda_c))
+        _, lam, d_rupt = CapillaryLaw.of(p.liquid).constants(R_mean, R_mean, V_b0)
+        out["d_rupt"] = float(d_rupt)
+        out["lambda_equal_mean_pair"] = float(lam)
     return out
 
 
@@ -169,8 +169,7 @@ class EnergyGuard:
         self.spec, self.be = spec, be
         self.E_k0, self.E_p0 = first_row["E_k"], first_row["E_p"]
         R = float(np.max(spec.radii))
-        d_rupt = 0.0 if be.V_b0 is None else float(rupture_distance(be.V_b0, spec.params.liquid.theta))
-        self.E_cap_each = spec.params.liquid.xi * R * (d_rupt + R)
+        self.E_cap_each = CapillaryLaw.of(spec.params.liquid).energy_bound(R, be.V_b0)
         self.n_bridges0 = first_row.get("n_bridges", 0)
         mass = float(np.sum(spec.params.material.rho * 4 / 3 * math.pi * spec.radii[~spec.fixed] ** 3))
         v_wall = max([float(np.linalg.norm(w.velocity)) for w in spec.walls] + [0.0])

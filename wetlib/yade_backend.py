@@ -96,49 +96,52 @@ class LiquidEngine:
         self.body_f = np.zeros((n, 3))
         self.held = np.zeros(n, dtype=bool)
         self.stale = np.zeros(n, dtype=np.int64)
-        self.prev = None                          # (iteration, positions) of the last call
-        self.used = None                          # (positions, velocities) the last call used
+        # the last call's positions and velocities (read by the output rows), and its iteration
+        self.pos, self.prev, self.vel = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        self.prev_iter = None
         self.timers = None                        # dict phase -> seconds, when profiling
         self.calls = 0
         self.error = None                         # an exception raised inside YADE's step
 
-    def _positions(self):
-        """Positions of the n spheres (bodies 0..n-1): YADE's C++ coordsAndDisplacements, one
-        call per axis (2.5x faster than reading Vector3s), its lists converted through
-        array.array (faster than np.array on a list of floats; measured 170 against 235 us)."""
-        axes = [np.frombuffer(array("d", _yu.coordsAndDisplacements(ax)[0]), float) for ax in range(3)]
-        return np.ascontiguousarray(np.array(axes)[:, :self.n].T)
-
-    def _velocities(self, pos):
-        """v(t - dt/2) = (x(t) - x(t - dt)) / dt: exact for YADE's leapfrog up to round-off
-        (~1e-11 m/s), and a bulk read; with k > 1 it is the mean velocity over k steps."""
-        it = O.iter
-        if self.prev is not None and it > self.prev[0]:
-            vel = (pos - self.prev[1]) / (O.dt * (it - self.prev[0]))
-        else:
-            vel = _gather([s.vel for s in self.states], self.n)
-        self.prev = (it, pos)
-        return vel
-
     def _read_state(self):
-        """Positions and velocities of the spheres and walls now; the neighbour list and the
-        bridge table follow them (rebuilt and remapped when something moved skin / 2)."""
-        pos = self._positions()
-        vel = self._velocities(pos) if self.need_vel else np.zeros_like(pos)
-        for w, (st, offset) in enumerate(self.wall_bodies):
-            p, v = st.pos, st.vel
-            self.walls.points[w] = (p[0] + offset[0], p[1] + offset[1], p[2] + offset[2])
-            self.walls.velocities[w] = (v[0], v[1], v[2])
-        if self.verlet.update(pos, self.walls):
+        """Positions (and velocities when eta > 0) of the spheres and the walls now; the
+        neighbour list and the bridge table follow them (rebuilt and remapped when something
+        moved skin / 2).
+
+        Positions: YADE's C++ coordsAndDisplacements, one call per axis (2.5x faster than
+        reading Vector3s; the spheres are bodies 0..n-1), its lists taken as buffers through
+        array.array. Velocities: v(t - dt/2) = (x(t) - x(t - tau)) / tau, tau the time since
+        the last call: exact for YADE's leapfrog up to round-off (~1e-11 m/s) at k = 1, the mean
+        velocity over the k steps at k > 1. The copy, the velocities and the displacement check
+        are one compiled loop (fast_kernels.liquid_state): per call, in a running YADE, NumPy's
+        half-dozen array operations for them cost 300-400 us at 1000 grains.
+        """
+        n, v, w = self.n, self.verlet, self.walls
+        axes = [np.frombuffer(array("d", _yu.coordsAndDisplacements(ax)[0]), float) for ax in range(3)]
+        for k, (st, offset) in enumerate(self.wall_bodies):
+            p, u = st.pos, st.vel
+            w.points[k] = (p[0] + offset[0], p[1] + offset[1], p[2] + offset[2])
+            w.velocities[k] = (u[0], u[1], u[2])
+        it = O.iter
+        since = it - self.prev_iter if self.prev_iter is not None else 0
+        tau = O.dt * since if self.need_vel and since > 0 else 0.0
+        fresh = v.ref_pos is None
+        moved = K.liquid_state(axes[0], axes[1], axes[2], self.pos, self.prev, self.vel, tau,
+                               self.pos if fresh else v.ref_pos, w.points,
+                               w.points if fresh else v.ref_walls)
+        if self.need_vel and tau == 0.0:      # no earlier positions (the first call): read them
+            self.vel[:] = _gather([s.vel for s in self.states], n)
+        self.prev_iter = it
+        if fresh or moved > 0.5 * v.skin:
+            v.build(self.pos, w)
             self._collect_counts()
-            self.bridges.on_rebuild(self.verlet.keys(self.n, len(self.walls)))
-            npair = len(self.verlet.i)
+            self.bridges.on_rebuild(v.keys(n, len(w)))
+            npair = len(v.i)
             self.fpair = np.zeros((npair, 3))
             self.fc, self.fv = np.zeros(npair), np.zeros(npair)
             self.formed = np.zeros(npair, dtype=np.int64)
             self.ruptured = np.zeros(npair, dtype=np.int64)
-        self.used = (pos, vel)
-        return pos, vel
+        return self.pos, self.vel
 
     def _collect_counts(self):
         """Bridge events counted per pair in the kernel, summed before the pairs change."""
@@ -165,10 +168,10 @@ class LiquidEngine:
     @property
     def last(self):
         """The last call's pair geometry and bridge forces (built on demand at output rows)."""
-        if self.used is None:
+        if self.prev_iter is None:
             return None
         self._collect_counts()
-        return dict(g=self.geometry(*self.used), fc=self.fc.copy(), fv=self.fv.copy(),
+        return dict(g=self.geometry(self.pos.copy(), self.vel.copy()), fc=self.fc.copy(), fv=self.fv.copy(),
                     alive=self.bridges.table["alive"].copy())
 
     def _tick(self, phase, t0):
