@@ -32,12 +32,12 @@ $(STAMP):
 	  echo "installing:$$missing"; \
 	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $$missing; \
 	fi
-	@$(PY) -c "import numpy, scipy, matplotlib, pandas, pytest, numba, nbclient, nbformat, ipykernel, vtk" && $(PY) -c "from wetlib.yade_env import import_yade; import_yade()" >/dev/null
-	@$(PY) -m wetlib.fast
+	@$(PY) -c "import numpy, scipy, matplotlib, pandas, pytest, numba, nbclient, nbformat, ipykernel, vtk" && $(PY) -c "from wetlib.engines.yade_env import import_yade; import_yade()" >/dev/null
+	@$(PY) -m wetlib.engines.fast
 	@touch $@
 
 test: setup
-	@$(PY) -m wetlib.fast
+	@$(PY) -m wetlib.engines.fast
 	$(PY) -m pytest -q -n 2 --dist loadgroup tests
 
 demo: setup
@@ -69,27 +69,27 @@ bench: setup
 WP_SCENES := compression impact collapse collapse_wet
 WP_DIR    := results/workprecision
 workprecision: $(patsubst %,$(WP_DIR)/wp_%.csv,$(WP_SCENES))
-	$(PY) -m wetlib.workprecision summary
-$(WP_DIR)/wp_%.csv: wetlib/workprecision.py wetlib/runner.py | $(STAMP)
+	$(PY) -m wetlib.drivers.workprecision summary
+$(WP_DIR)/wp_%.csv: wetlib/drivers/workprecision.py wetlib/run/runner.py | $(STAMP)
 	@mkdir -p $(WP_DIR)
 	@echo "workprecision: $* -> $(WP_DIR)/wp_$*.log"
-	@$(PY) -m wetlib.workprecision run $* > $(WP_DIR)/wp_$*.log 2>&1 \
+	@$(PY) -m wetlib.drivers.workprecision run $* > $(WP_DIR)/wp_$*.log 2>&1 \
 	  || { echo "workprecision $* FAILED, end of its log:"; tail -n 15 $(WP_DIR)/wp_$*.log; exit 1; }
 
 stability: setup
-	$(PY) -c "from wetlib.stability import stability; stability('results/stability')"
+	$(PY) -c "from wetlib.drivers.stability import stability; stability('results/stability')"
 
 clean:
 	rm -rf $(STAMP) runs cache
 
 # Studies: one make target a row of studies/<name>.csv that is not done. "Done" is decided by
 # content, never by file times (git keeps none): a row is done when its summary.json records
-# the hash of its definition, its backend and wetlib.MODEL_VERSION (`python3 -m wetlib.study
+# the hash of its definition, its backend and wetlib.MODEL_VERSION (`python3 -m wetlib.drivers.study
 # status NAME`). Stale rows (the hash differs) are kept unless RERUN_STALE=1; each is named
 # with what changed. The figures and tables are redrawn after the rows.
 RERUN_STALE ?= 0
 ifneq ($(filter study-% studies,$(MAKECMDGOALS)),)
-TODO = $$(shell $(PY) -m wetlib.study todo $(1) $(QFLAG) --backend $(BACKEND) $(if $(filter 1,$(RERUN_STALE)),--stale,) || echo TABLE-ERROR)
+TODO = $$(shell $(PY) -m wetlib.drivers.study todo $(1) $(QFLAG) --backend $(BACKEND) $(if $(filter 1,$(RERUN_STALE)),--stale,) || echo TABLE-ERROR)
 endif
 define STUDY_template
 $(1)_TODO := $(TODO)
@@ -99,21 +99,21 @@ endif
 $(SDIR)/$(1)/.row-%: | $(STAMP)
 	@mkdir -p $(SDIR)/$(1)
 	@echo "study $(1): row $$* (BACKEND=$(BACKEND) unless the row pins one) -> $(SDIR)/$(1)/$$*.log"
-	@$(PY) -m wetlib.study run $(1) $$* --backend $(BACKEND) --threads $(THREADS) $(QFLAG) > $(SDIR)/$(1)/$$*.log 2>&1 \
+	@$(PY) -m wetlib.drivers.study run $(1) $$* --backend $(BACKEND) --threads $(THREADS) $(QFLAG) > $(SDIR)/$(1)/$$*.log 2>&1 \
 	  || { echo "study $(1): row $$* FAILED, end of its log:"; tail -n 15 $(SDIR)/$(1)/$$*.log; exit 1; }
 study-$(1): $$(patsubst %,$(SDIR)/$(1)/.row-%,$$($(1)_TODO))
-	$(PY) -m wetlib.study figure $(1) $(QFLAG)
+	$(PY) -m wetlib.drivers.study figure $(1) $(QFLAG)
 endef
 $(foreach s,$(STUDIES),$(eval $(call STUDY_template,$(s))))
 
 studies: $(addprefix study-,$(STUDIES))
 
-# On a Slurm cluster: the rows not done as job arrays (python3 -m wetlib.study submit; README,
+# On a Slurm cluster: the rows not done as job arrays (python3 -m wetlib.drivers.study submit; README,
 # "Running on a cluster"). PARTITION=, ACCOUNT=, DRY_RUN=1 prints the scripts only.
 slurm-%: | $(STAMP)
-	$(PY) -m wetlib.study submit $* $(QFLAG) --backend $(BACKEND) --threads $(THREADS) \
+	$(PY) -m wetlib.drivers.study submit $* $(QFLAG) --backend $(BACKEND) --threads $(THREADS) \
 	  $(if $(PARTITION),--partition $(PARTITION),) $(if $(ACCOUNT),--account $(ACCOUNT),) $(if $(filter 1,$(DRY_RUN)),--dry-run,)
 
 # done, stale (with what changed) or missing, for every row of every study
 study-status:
-	@for s in $(STUDIES); do $(PY) -m wetlib.study status $$s $(QFLAG) --backend $(BACKEND); done
+	@for s in $(STUDIES); do $(PY) -m wetlib.drivers.study status $$s $(QFLAG) --backend $(BACKEND); done

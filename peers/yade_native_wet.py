@@ -1,6 +1,6 @@
 """YADE's own wet law on the bench's aggregate: ViscElCapMat with the Willett capillary law.
 
-Run by wetlib/peers.py as `/usr/bin/python3 peers/yade_native_wet.py PACKING.npz STEPS WARMUP`
+Run by wetlib/drivers/peers.py as `/usr/bin/python3 peers/yade_native_wet.py PACKING.npz STEPS WARMUP`
 (module mode: no launcher, so no console or XMLRPC port is opened). Contact values are Table 1's
 pair values (ViscElMat combines two materials in series: each gets twice the pair value). YADE's
 capillary laws have no exponential law and no force in contact (see FACTS), so this row does
@@ -18,8 +18,8 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np  # noqa: E402
 
-from wetlib.params import Params  # noqa: E402
-from wetlib.yade_env import import_yade  # noqa: E402
+from wetlib.physics.params import Params  # noqa: E402
+from wetlib.engines.yade_env import import_yade  # noqa: E402
 
 yade = import_yade()
 from yade import Vector3, utils  # noqa: E402

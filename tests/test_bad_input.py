@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from wetlib.yade_env import yade_available
+from wetlib.engines.yade_env import yade_available
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PY = "/usr/bin/python3"
@@ -157,12 +157,12 @@ STUDY_CASES = [
 def test_bad_study_table_one_line_exit_2(tmp_path, monkeypatch, table, word):
     """A study table is checked whole before any row runs; nothing is written outside results/."""
     import shutil
-    from wetlib import study
+    from wetlib.drivers import study
     root = tmp_path / "repo"
     (root / "studies").mkdir(parents=True)
     (root / "studies" / "impact.csv").write_text(table)
     monkeypatch.setattr(study, "ROOT", str(root))
-    r = subprocess.run([PY, "-c", "import sys, wetlib.study as s; s.ROOT = sys.argv[1]; "
+    r = subprocess.run([PY, "-c", "import sys, wetlib.drivers.study as s; s.ROOT = sys.argv[1]; "
                         "sys.exit(s.main(['todo', 'impact', '--quick']))", str(root)],
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
     lines = r.stderr.strip().splitlines()

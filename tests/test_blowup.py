@@ -8,10 +8,11 @@ import math
 
 import pytest
 
-from wetlib import backends, scenes
+from wetlib.engines import backends
+from wetlib import scenes
 from wetlib.errors import BlowUp
-from wetlib.params import Liquid, Numerics, Params
-from wetlib.runner import simulate
+from wetlib.physics.params import Liquid, Numerics, Params
+from wetlib.run.runner import simulate
 
 ENGINES = backends.available()
 LIQUIDS = {"dry": dict(gamma_s=0.0, eta=0.0), "water": dict(gamma_s=0.072),

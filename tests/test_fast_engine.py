@@ -10,9 +10,10 @@ import math
 import numpy as np
 import pytest
 
-from wetlib import backends, fast, forces
-from wetlib import fast_kernels as K
-from wetlib.params import Liquid, Material, Numerics, Params
+from wetlib.engines import backends, fast
+from wetlib.physics import forces
+from wetlib.engines import fast_kernels as K
+from wetlib.physics.params import Liquid, Material, Numerics, Params
 from wetlib.scenes import SceneSpec, WallSpec
 
 pytestmark = pytest.mark.skipif(not fast.available(), reason="numba not installed (make setup)")
@@ -156,7 +157,7 @@ def test_thread_count_gives_bitwise_identical_results():
 
 def test_wet_compression_1000_grains_agrees_with_reference():
     from wetlib import scenes
-    from wetlib.runner import row_measures
+    from wetlib.run.runner import row_measures
     p = Params(liquid=Liquid(gamma_s=0.072))
     spec = scenes.compression(p, n=1000, wall_speed=0.2, strain=0.3, output_dt=2e-5)
     sig = {}
@@ -179,7 +180,7 @@ def test_wet_compression_1000_grains_agrees_with_reference():
 def test_energy_budget_closes_on_fast_as_on_reference(tmp_path):
     import pandas as pd
     from wetlib import scenes
-    from wetlib.runner import run_scene
+    from wetlib.run.runner import run_scene
     p = Params(liquid=Liquid(gamma_s=0.072, eta=1e-3))
     spec = scenes.impact(p, n=40, speed=1.0, output_dt=1e-5)
     spec.duration = spec.info["time_to_impact"] + 4e-4
@@ -205,7 +206,7 @@ def test_fast_engine_leaves_yade_openmp_threads_alone():
     import ctypes
     import ctypes.util
     import os
-    from wetlib.fast import compile_kernels
+    from wetlib.engines.fast import compile_kernels
     gomp = ctypes.util.find_library("gomp")
     if gomp is None:
         pytest.skip("no libgomp")
@@ -222,8 +223,8 @@ def test_fast_engine_leaves_yade_openmp_threads_alone():
 def test_python_side_force_path_agrees_with_reference():
     """A body force evaluated every step (how packings are prepared) takes the step-by-step
     path of the fast engine: same result as the reference to round-off."""
-    from wetlib.fast import FastEngine
-    from wetlib.reference import ReferenceEngine
+    from wetlib.engines.fast import FastEngine
+    from wetlib.engines.reference import ReferenceEngine
     p = Params(liquid=Liquid(gamma_s=0.0, eta=0.0), numerics=Numerics(coulomb="trial"))
     pos = [[0, 0, 0], [2 * R - 1e-6, 1e-4, 0], [0, 2 * R, 1e-5]]
     out = []
@@ -241,7 +242,7 @@ def test_default_is_one_thread():
     """Without --threads the engine runs on one thread (numba's own default is every core)."""
     import subprocess
     import sys
-    code = ("from wetlib import fast; fast.compile_kernels(); import numba; "
+    code = ("from wetlib.engines import fast; fast.compile_kernels(); import numba; "
             "print(numba.get_num_threads(), fast.get_threads())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=__import__("os").path.dirname(__import__("os").path.dirname(__file__)))
@@ -251,7 +252,7 @@ def test_default_is_one_thread():
 def test_bench_tiles_do_not_interact():
     """The bench's large systems are copies of the 1000-grain aggregate: each copy must bring
     exactly its own contacts and bridges, and no pair may join two copies."""
-    from wetlib.bench import bench_spec
+    from wetlib.drivers.bench import bench_spec
     one, two = bench_spec(1000, True, 1, "scene"), bench_spec(2000, True, 1, "tiled")
     be1, be2 = backends.make_backend(one, "fast"), backends.make_backend(two, "fast")
     f1, f2 = be1.frame(), be2.frame()
@@ -265,8 +266,8 @@ def test_yade_liquid_kernel_equals_numpy_liquid_layer():
     (pair_geometry, LiquidBridges.forces, pair_sum) over one step of a random wet cloud with a
     wet wall, periodic y and a fixed sphere: the same bridges form and rupture, and the
     per-body forces agree to a few ulp (both sum each body's pairs in the same order)."""
-    from wetlib.bridges import LiquidBridges
-    from wetlib.neighbours import VerletList, Walls, pair_geometry, pair_sum
+    from wetlib.engines.bridges import LiquidBridges
+    from wetlib.engines.neighbours import VerletList, Walls, pair_geometry, pair_sum
     rng = np.random.default_rng(3)
     n, Ly = 300, 24 * R
     pos = rng.uniform([0, 0, R], [24 * R, Ly, 12 * R], (n, 3))

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from wetlib import forces as F
+from wetlib.physics import forces as F
 
 R = 5e-4
 XI = 2 * math.pi * 0.072
@@ -93,7 +93,7 @@ def test_capillary_law_object_is_the_functions_and_bounds_its_energy():
     """CapillaryLaw bundles the law: its bridge constants, force and pull-off work are those of
     the functions, bit for bit, and its energy bound exceeds what one bridge can give (the
     work from full contact, delta = -R, out to rupture) for wall and unequal-sphere bridges."""
-    from wetlib.params import Liquid
+    from wetlib.physics.params import Liquid
     liq = Liquid(gamma_s=0.072, theta=0.3, lambda_c=0.8)
     law = F.CapillaryLaw.of(liq)
     assert (law.xi, law.lambda_c, law.theta) == (liq.xi, 0.8, 0.3)

@@ -3,8 +3,8 @@ import math
 
 import pytest
 
-from wetlib.params import Liquid, Material, Numerics, ParameterError, Params
-from wetlib.timestep import (UnsafeTimeStep, check_timestep, critical_timesteps, sphere_mass,
+from wetlib.physics.params import Liquid, Material, Numerics, ParameterError, Params
+from wetlib.physics.timestep import (UnsafeTimeStep, check_timestep, critical_timesteps, sphere_mass,
                              two_body_facts)
 
 

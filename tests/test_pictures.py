@@ -3,10 +3,12 @@ every panel) and the movie with one frame per snapshot."""
 import numpy as np
 import pytest
 
-from wetlib import backends, plots, scenes
-from wetlib.params import Liquid, Numerics, Params
-from wetlib.rundir import is_run_dir, load_run
-from wetlib.runner import run_scene
+from wetlib.engines import backends
+from wetlib.run import plots
+from wetlib import scenes
+from wetlib.physics.params import Liquid, Numerics, Params
+from wetlib.run.rundir import is_run_dir, load_run
+from wetlib.run.runner import run_scene
 
 
 @pytest.fixture(scope="module")

@@ -9,11 +9,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from wetlib import backends, packing, scenes
-from wetlib.params import Liquid, Numerics, Params
-from wetlib.runner import run_scene
-from wetlib.timestep import UnsafeTimeStep
-from wetlib.yade_env import yade_available
+from wetlib.engines import backends
+from wetlib.scenes import packing
+from wetlib import scenes
+from wetlib.physics.params import Liquid, Numerics, Params
+from wetlib.run.runner import run_scene
+from wetlib.physics.timestep import UnsafeTimeStep
+from wetlib.engines.yade_env import yade_available
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BACKENDS = backends.available()
@@ -40,7 +42,7 @@ def test_compression_run_directory_is_complete(backend, tmp_path):
     s = run_scene(spec, backend, str(out), progress=False)
     assert sorted(os.listdir(out)) == ["params.json", "snapshots.npz", "summary.json",
                                        "timeseries.csv", "vtk"]
-    from wetlib.vtk import read_points
+    from wetlib.run.vtk import read_points
     vtks = sorted(os.listdir(out / "vtk"))
     assert len(vtks) >= 6
     pos, radii = read_points(str(out / "vtk" / vtks[0]))
@@ -128,7 +130,7 @@ def test_failed_run_keeps_previous_result(tmp_path):
     class Boom(Exception):
         pass
 
-    import wetlib.runner as runner
+    import wetlib.run.runner as runner
     orig = runner.frame_measures
     calls = {"n": 0}
 
@@ -160,7 +162,7 @@ def test_cli_bad_parameter_is_one_line_error(tmp_path):
 
 @pytest.mark.skipif(not yade_available(), reason="YADE not installed")
 def test_yade_scene_builds_only_what_it_needs():
-    from wetlib.yade_backend import O, YadeBackend
+    from wetlib.engines.yade_backend import O, YadeBackend
     dry = scenes.impact(DRY, n=40)
     YadeBackend(dry)
     names = [type(e).__name__ for e in O.engines]
@@ -177,7 +179,7 @@ def test_yade_scene_builds_only_what_it_needs():
 
 def test_unsafe_override_blowup_is_reported_not_written(tmp_path):
     # 60 x the critical step with the expert override: the run must stop with a clear error
-    from wetlib.reference import BlowUp
+    from wetlib.engines.reference import BlowUp
     p = Params(liquid=Liquid(gamma_s=0.072), numerics=Numerics(dt=2e-5, allow_unsafe_dt=True))
     spec = scenes.compression(p, n=40, wall_speed=0.2, strain=0.3, output_dt=2e-4)
     with pytest.raises(BlowUp, match=r"at step \d+ .*critical step of the '\w+' term.*reduce dt"):
@@ -190,7 +192,7 @@ def test_yade_periodic_cell_holds_a_tall_column():
     # YADE's collider refuses a body larger than half the cell; the back wall's boxes are
     # twice the column's height, so a tall column (a = 4 at study size is ~45 mm) needs a cell
     # sized from them. One grain 30 mm up: the old cell (4 x span + 5 cm) failed here.
-    from wetlib.runner import make_backend
+    from wetlib.run.runner import make_backend
     from wetlib.scenes import SceneSpec, WallSpec
     spec = SceneSpec("column", np.array([[1e-3, 2.5e-3, 0.03], [1e-3, 2.5e-3, 5e-4]]),
                      np.array([5e-4, 5e-4]), DRY, duration=1e-6, output_dt=1e-7,
@@ -208,7 +210,7 @@ def test_yade_periodic_cell_holds_a_tall_column():
 def test_yade_liquid_engine_failure_stops_the_run():
     # YADE's PyRunner prints an exception and goes on without the forces; ours must stop the
     # run and raise, naming the step, instead of yielding a silently force-free run
-    from wetlib.runner import make_backend
+    from wetlib.run.runner import make_backend
     from wetlib.scenes import SceneSpec
     p = Params(liquid=Liquid(gamma_s=0.072, V_b=1e-12))
     spec = SceneSpec("pair", np.array([[0.0, 0, 0], [1e-3, 0, 0]]), np.array([5e-4, 5e-4]), p,
@@ -227,7 +229,7 @@ def test_yade_liquid_engine_failure_stops_the_run():
 def test_off_bed_count_separates_grains_on_the_bed_from_fallen_ones():
     """n_off_bed: a grain resting on the rough bed has its centre above z = 0, one that
     rolled off the bed's end falls below it (the geometry of packing.rough_bed)."""
-    from wetlib.measures import column_shape
+    from wetlib.scenes.measures import column_shape
     spec = packing.ColumnSpec()
     d_bed = 0.5 * (spec.d_min + spec.d_max)             # the bed takes the grains' mean d
     bed, bed_r = packing.rough_bed(5 * d_bed, 2 * d_bed, d_bed)

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from wetlib import slurm_local
+from wetlib.drivers import slurm_local
 
 pytestmark = pytest.mark.xdist_group("slurm")     # one cluster, on one test worker
 
@@ -44,7 +44,7 @@ def env(cluster, tmp_path, monkeypatch):
 
 
 def _study(*args):
-    r = subprocess.run([sys.executable, "-m", "wetlib.study", *args], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "wetlib.drivers.study", *args], capture_output=True,
                        text=True, timeout=600, cwd=os.path.dirname(os.path.dirname(__file__)))
     assert r.returncode == 0, r.stderr
     return r.stdout

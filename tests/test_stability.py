@@ -8,9 +8,9 @@ window can only push the observed limit up, by a few per cent: hence [0.97, 1.06
 """
 import pytest
 
-from wetlib import backends
-from wetlib.stability import CASES, case_params, observed_limit, override_outcome
-from wetlib.timestep import critical_timesteps
+from wetlib.engines import backends
+from wetlib.drivers.stability import CASES, case_params, observed_limit, override_outcome
+from wetlib.physics.timestep import critical_timesteps
 
 PERSISTENT = {c[0]: c for c in CASES if c[5] == "persistent"}
 BACKENDS = backends.available()
@@ -44,10 +44,10 @@ def test_multirate_lubrication_is_checked_at_k_dt():
     # at dt = 8e-8 s (tangential limit 5.4e-7 s) and k = 10 must be refused (1.2e-7 s / 10 x
     # safety 0.5 < 8e-8 s), naming the held term.
     import numpy as np
-    from wetlib.params import Liquid, Numerics, Params
-    from wetlib.runner import make_backend
+    from wetlib.physics.params import Liquid, Numerics, Params
+    from wetlib.run.runner import make_backend
     from wetlib.scenes import SceneSpec
-    from wetlib.timestep import UnsafeTimeStep
+    from wetlib.physics.timestep import UnsafeTimeStep
 
     def spec(k):
         p = Params(liquid=Liquid(eta=1.0, V_b=1e-12), numerics=Numerics(dt=8e-8, bridge_every=k))

@@ -6,9 +6,10 @@ import os
 
 import pytest
 
-from wetlib import packing, study
-from wetlib.params import Liquid, Material, Numerics
-from wetlib.timestep import check_timestep, critical_timesteps
+from wetlib.scenes import packing
+from wetlib.drivers import study
+from wetlib.physics.params import Liquid, Material, Numerics
+from wetlib.physics.timestep import check_timestep, critical_timesteps
 
 
 @pytest.mark.parametrize("quick", [False, True])
@@ -31,7 +32,7 @@ def test_every_study_row_runs_on_every_engine(name, quick):
     """BACKEND=fast (or reference) for any row: the engine accepts the row's settings; an engine
     without multi-rate, and a dry row on any engine, run at k = 1 (exact); YADE keeps a wet
     row's k."""
-    from wetlib import backends
+    from wetlib.engines import backends
     for rid, row in study.read_rows(name, quick).items():
         for be in backends.names():
             p = study.row_params(row, be)
@@ -61,7 +62,7 @@ def test_study_duration_factor_sets_the_length_at_study_size_only():
 def test_lube_constants_are_the_published_ones():
     """Lube et al. 2005, PRE 72, 041301: 1.2 a below a ~ 1.8, 1.9 a^(2/3) above a ~ 2.8."""
     import math
-    from wetlib.laws import LUBE_2005, fit_power_law, lube_runout
+    from wetlib.drivers.laws import LUBE_2005, fit_power_law, lube_runout
     assert LUBE_2005["low_coefficient"] == 1.2 and LUBE_2005["low_a_max"] == 1.8
     assert LUBE_2005["high_coefficient"] == 1.9 and LUBE_2005["high_a_min"] == 2.8
     assert abs(LUBE_2005["high_exponent"] - 2 / 3) < 1e-15
@@ -78,13 +79,15 @@ def test_lube_constants_are_the_published_ones():
 def test_packing_cache_key_covers_every_module_on_its_path(tmp_path):
     """A change to the bridge life cycle (used by wet relaxed packings) must make a new key."""
     import shutil
-    from wetlib import packing
+    from wetlib.scenes import packing
     src = packing.packing_sources()
-    for name in ("packing.py", "reference.py", "bridges.py", "forces.py", "neighbours.py",
-                 "timestep.py", "params.py", "measures.py", "fast.py", "fast_kernels.py"):
+    for name in ("scenes/packing.py", "engines/reference.py", "engines/bridges.py",
+                 "physics/forces.py", "engines/neighbours.py", "physics/timestep.py",
+                 "physics/params.py", "scenes/measures.py", "engines/fast.py",
+                 "engines/fast_kernels.py"):
         assert name in src
     here = tmp_path / "wetlib"
-    shutil.copytree(os.path.dirname(packing.__file__), here)
+    shutil.copytree(packing.WETLIB_DIR, here, ignore=shutil.ignore_patterns("__pycache__"))
     before = packing._code_hash(str(here))
     for name in src:
         with open(here / name, "a") as f:
@@ -98,7 +101,7 @@ def test_ensemble_groups_rows_that_differ_by_seed_only(tmp_path):
     """Mean and sample std of the peak over seeds; a pinned twin, another engine's (stale)
     row and a row of another speed stay out of the group."""
     import pandas as pd
-    from wetlib import study
+    from wetlib.drivers import study
 
     def run(peak, seed=0, backend=None, engine="fast", speed=1.0):
         kw = {"n": 100, "speed": speed} | ({"seed": seed} if seed else {})

@@ -10,7 +10,7 @@ import subprocess
 
 import pytest
 
-from wetlib import study
+from wetlib.drivers import study
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -19,8 +19,8 @@ def _planned(clone, target):
     r = subprocess.run(["make", "-n", target, "QUICK=1"], cwd=clone, capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    return sorted(line.split("wetlib.study run ")[1].split()[1]
-                  for line in r.stdout.splitlines() if "wetlib.study run " in line)
+    return sorted(line.split("wetlib.drivers.study run ")[1].split()[1]
+                  for line in r.stdout.splitlines() if "wetlib.drivers.study run " in line)
 
 
 @pytest.mark.skipif(shutil.which("git") is None or not os.path.isdir(os.path.join(ROOT, ".git")),
@@ -38,8 +38,8 @@ def test_a_fresh_clone_plans_no_committed_row_and_exactly_an_edited_one(tmp_path
     assert _planned(clone, "study-compression") == []          # stale rows are kept...
     r = subprocess.run(["make", "-n", "study-compression", "QUICK=1", "RERUN_STALE=1"], cwd=clone,
                        capture_output=True, text=True, timeout=300)
-    planned = sorted(line.split("wetlib.study run ")[1].split()[1]
-                     for line in r.stdout.splitlines() if "wetlib.study run " in line)
+    planned = sorted(line.split("wetlib.drivers.study run ")[1].split()[1]
+                     for line in r.stdout.splitlines() if "wetlib.drivers.study run " in line)
     assert planned == ["g025"]                                   # ...and re-run when asked
     assert "g025 is stale" in r.stderr and "liquid.gamma_s 0.025 -> 0.026" in r.stderr
 
@@ -60,8 +60,8 @@ def test_status_names_what_changed(tmp_path, monkeypatch):
 def test_a_committed_row_re_run_reproduces_its_summary(tmp_path):
     """The reproducibility claim, checkable: QUICK impact g072_v4 on the studies' engine."""
     from wetlib import scenes
-    from wetlib.params import Liquid, Numerics, Params
-    from wetlib.runner import run_scene
+    from wetlib.physics.params import Liquid, Numerics, Params
+    from wetlib.run.runner import run_scene
     row = study.read_rows("impact", True)["g072_v4"]
     committed = json.load(open(os.path.join(study.out_dir("impact", True), "g072_v4", "summary.json")))
     be = study.DEFAULT_BACKEND

@@ -4,12 +4,12 @@ import math
 import numpy as np
 import pytest
 
-from wetlib.forces import decay_length, pulloff_work, rupture_distance
-from wetlib.neighbours import Walls
-from wetlib.params import Liquid, Material, Numerics, Params
-from wetlib.fast import FastEngine, available as fast_available
-from wetlib.reference import ReferenceEngine
-from wetlib.timestep import sphere_mass, two_body_facts
+from wetlib.physics.forces import decay_length, pulloff_work, rupture_distance
+from wetlib.engines.neighbours import Walls
+from wetlib.physics.params import Liquid, Material, Numerics, Params
+from wetlib.engines.fast import FastEngine, available as fast_available
+from wetlib.engines.reference import ReferenceEngine
+from wetlib.physics.timestep import sphere_mass, two_body_facts
 
 R = 5e-4
 M = float(sphere_mass(R, 2600.0))

@@ -3,7 +3,7 @@ scalar array loaded (ReadAllScalarsOn), as ParaView opens them."""
 import numpy as np
 import pytest
 
-from wetlib.vtk import write_points
+from wetlib.run.vtk import write_points
 
 vtk = pytest.importorskip("vtk", reason="python3-vtk9 is not installed (make setup installs it)")
 from vtk.util.numpy_support import vtk_to_numpy  # noqa: E402

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from wetlib.params import Liquid, Material, Numerics, Params
+from wetlib.physics.params import Liquid, Material, Numerics, Params
 from wetlib.scenes import SceneSpec, WallSpec
-from wetlib.yade_env import yade_available
+from wetlib.engines.yade_env import yade_available
 
 pytestmark = pytest.mark.skipif(not yade_available(), reason="YADE not installed (make setup)")
 
@@ -14,8 +14,8 @@ DRY = Liquid(gamma_s=0.0, eta=0.0)
 
 
 def both(spec, n_steps, chunk=None):
-    from wetlib.reference_backend import ReferenceBackend
-    from wetlib.yade_backend import YadeBackend
+    from wetlib.engines.reference_backend import ReferenceBackend
+    from wetlib.engines.yade_backend import YadeBackend
     out = []
     for cls in (ReferenceBackend, YadeBackend):
         be = cls(spec)
@@ -49,7 +49,7 @@ def pair_spec(liquid, gap, v, material=None, walls=(), numerics=None, two=True):
 
 
 def test_yade_pair_gets_table1_pair_values():
-    from wetlib.yade_backend import O, YadeBackend
+    from wetlib.engines.yade_backend import O, YadeBackend
     spec = pair_spec(DRY, -1e-7, 0.0)
     be = YadeBackend(spec)
     be.advance(2)
@@ -124,7 +124,7 @@ def test_multirate_k1_is_the_exact_engine():
 
 def test_wet_aggregate_compression_stress_history_agrees():
     from wetlib import scenes
-    from wetlib.runner import make_backend, row_measures
+    from wetlib.run.runner import make_backend, row_measures
     # the reference in YADE's Coulomb variant (cap on the spring alone), so that both run one law
     p = Params(liquid=Liquid(gamma_s=0.072), numerics=Numerics(coulomb="elastic"))
     spec = scenes.compression(p, n=60, wall_speed=0.2, strain=0.3, output_dt=1e-5)

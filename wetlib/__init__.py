@@ -1,9 +1,12 @@
-"""wetlib: wet granular DEM (capillary cohesion + lubrication) on two backends.
+"""wetlib: wet granular DEM (capillary cohesion + lubrication) on three engines.
 
-Modules: params (validated parameters), forces (the force law, once),
-timestep (critical steps and the dt check), neighbours (pair search and
-kinematics), bridges (liquid-bridge life cycle), reference (NumPy DEM),
-measures (stress, energies, fragments), packing, scenes, runner, cli.
+Subpackages, one layer each (README, Layout):
+    physics   the model: parameters, the force law (NumPy), critical time steps
+    engines   the engines behind one contract: NumPy reference, compiled `fast`, YADE
+    scenes    the three scenes as data, their packings and their measures
+    run       a run and its outputs: stepping, run directory, VTK, figures
+    drivers   what drives many runs: studies (make, Slurm), bench, work-precision, stability
+and errors.py (below every layer) and cli.py (`python3 -m wetlib`).
 """
 import os as _os
 
@@ -31,11 +34,11 @@ __version__ = "0.2.0"
 
 # The version of the *results*: bump it when a change alters what a run computes by design
 # (force law, integrator, packing, a default). A study row is done when its summary records
-# this version, its row definition and its backend (wetlib.study.row_hash); refactors that
+# this version, its row definition and its backend (wetlib.drivers.study.row_hash); refactors that
 # leave results bit for bit the same do not invalidate hours of committed rows. The test
 # that re-runs a committed row (tests/test_study_done.py) catches a forgotten bump.
 # 2: packings built by the compiled engine at every size (the reference built those up to 5000
 #    grains): every packing, so every run, changes at round-off level and then chaotically.
 MODEL_VERSION = "2"
 
-from .rundir import load_run  # noqa: E402,F401  (the one way to read a run back)
+from .run.rundir import load_run  # noqa: E402,F401  (the one way to read a run back)

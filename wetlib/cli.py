@@ -9,10 +9,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import backends
+from .engines import backends
 from .errors import BlowUp, ParameterError
-from .params import Liquid, Material, Numerics, Params
-from .runner import N_SNAPSHOTS
+from .physics.params import Liquid, Material, Numerics, Params
+from .run.runner import N_SNAPSHOTS
 
 # (flag, dataclass, field, type, unit, help)
 PARAM_FLAGS = [
@@ -158,7 +158,7 @@ def scene_from_args(args, params=None):
 def set_threads(backend, threads):
     """--threads: the fast engine's compiled-loop threads (refused for the other engines)."""
     if backend == "fast":
-        from .fast import set_threads as fast_threads
+        from .engines.fast import set_threads as fast_threads
         fast_threads(threads)
     elif threads != 1:
         from .errors import Unsupported
@@ -167,8 +167,8 @@ def set_threads(backend, threads):
 
 
 def cmd_run(args):
-    from . import rundir
-    from .runner import run_scene
+    from .run import rundir
+    from .run.runner import run_scene
     # everything that needs no packing is checked before one is built (minutes at study size)
     rundir.check_out_dir(args.out)
     _check_range("--snapshots", args.snapshots, SNAPSHOTS)
@@ -179,7 +179,7 @@ def cmd_run(args):
     summary = run_scene(spec, args.backend, args.out, progress=not args.quiet,
                         n_snapshots=args.snapshots)
     if not args.no_plot:
-        from .plots import plot_run
+        from .run.plots import plot_run
         plot_run(args.out)
     print(f"{spec.name}/{args.backend}: {args.out}  " + ", ".join(
         f"{k} = {v:.4g}" for k, v in summary.items() if isinstance(v, float)))
@@ -187,26 +187,26 @@ def cmd_run(args):
 
 
 def main(argv=None):
-    from .rundir import Terminated, terminate_cleanly
+    from .run.rundir import Terminated, terminate_cleanly
     args = build_parser().parse_args(argv)
     terminate_cleanly()          # SIGTERM stops a run at its next output row; its temporary folder is removed
     try:
         if args.cmd == "run":
             return cmd_run(args)
         if args.cmd == "demo":
-            from .demo import demo
+            from .drivers.demo import demo
             return demo(args.out, args.backend)
         if args.cmd == "plot":
-            from .plots import plot_run
-            from .rundir import is_run_dir
+            from .run.plots import plot_run
+            from .run.rundir import is_run_dir
             if not is_run_dir(args.run_dir):
                 raise ParameterError(f"run_dir = {args.run_dir!r} is not a run directory "
                                      "(no params.json of a wetlib run there)")
             plot_run(args.run_dir)
             return 0
         if args.cmd == "movie":
-            from .plots import grain_movie
-            from .rundir import is_run_dir
+            from .run.plots import grain_movie
+            from .run.rundir import is_run_dir
             if not is_run_dir(args.run_dir):
                 raise ParameterError(f"run_dir = {args.run_dir!r} is not a run directory "
                                      "(no params.json of a wetlib run there)")
@@ -214,7 +214,7 @@ def main(argv=None):
             print(grain_movie(args.run_dir, args.fps))
             return 0
         if args.cmd == "bench":
-            from .bench import bench
+            from .drivers.bench import bench
             return bench(args.out, repeats=args.repeats)
     except ParameterError as exc:          # includes UnsafeTimeStep and Unsupported
         print(f"error: {exc}", file=sys.stderr)

@@ -1,8 +1,8 @@
 """`make workprecision`: error against run time, per scene, for dt, the engine and YADE's k.
 
-    python3 -m wetlib.workprecision run SCENE     # one scene's sweep -> wp_SCENE.csv (+ curves)
-    python3 -m wetlib.workprecision summary       # errors, figures, the cheapest-setting table
-                                                  # (wetlib/workprecision_report.py)
+    python3 -m wetlib.drivers.workprecision run SCENE     # one scene's sweep -> wp_SCENE.csv (+ curves)
+    python3 -m wetlib.drivers.workprecision summary       # errors, figures, the cheapest-setting table
+                                                  # (wetlib/drivers/workprecision_report.py)
 
 Each scene runs at a small size through the same row loop as the studies (runner.simulate:
 wall ramp, measures, energy guard); the cost is the wall time of the stepping (one core). All
@@ -32,10 +32,10 @@ import time
 
 import numpy as np
 
-from .params import Liquid, Numerics, Params
-from .rundir import write_table
+from ..physics.params import Liquid, Numerics, Params
+from ..run.rundir import write_table
 
-OUT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+OUT = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
                    "results", "workprecision")
 
 
@@ -114,7 +114,7 @@ def methods(case: WPCase):
 
 
 def make_spec(case: WPCase, dt, k, perturbation=0):
-    from . import scenes
+    from .. import scenes
     # reference and fast run YADE's Coulomb variant, so that the engines differ in numerics only
     p = Params(liquid=Liquid(**case.liquid),
                numerics=Numerics(dt=dt, bridge_every=k, allow_unsafe_dt=True, coulomb="elastic"))
@@ -131,7 +131,7 @@ def make_spec(case: WPCase, dt, k, perturbation=0):
 
 
 def curve_of(case: WPCase, rows):
-    from .measures import running_mean
+    from ..scenes.measures import running_mean
     if case.curve == "E_cx_over_Ep0":
         y = np.array([r["E_cx"] for r in rows]) / rows[0]["E_p"]
     else:
@@ -140,8 +140,8 @@ def curve_of(case: WPCase, rows):
 
 
 def run_one(case: WPCase, backend, dt, k, perturbation):
-    from .reference import BlowUp
-    from .runner import make_backend, simulate, summarize
+    from ..engines.reference import BlowUp
+    from ..run.runner import make_backend, simulate, summarize
     spec = make_spec(case, dt, k, perturbation)
     be = make_backend(spec, backend)
     try:
@@ -186,7 +186,7 @@ def run_case(name, out=OUT):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python3 -m wetlib.workprecision")
+    ap = argparse.ArgumentParser(prog="python3 -m wetlib.drivers.workprecision")
     ap.add_argument("what", choices=["run", "summary"])
     ap.add_argument("scene", nargs="?", choices=list(CASES))
     a = ap.parse_args(argv)

@@ -9,10 +9,10 @@ from __future__ import annotations
 import os
 import time
 
-from . import scenes
-from .params import Liquid, Numerics, Params
-from .plots import grain_movie, plot_run
-from .runner import N_SNAPSHOTS, run_scene
+from .. import scenes
+from ..physics.params import Liquid, Numerics, Params
+from ..run.plots import grain_movie, plot_run
+from ..run.runner import N_SNAPSHOTS, run_scene
 
 # 100-grain aggregates with water at Table 1's dt; a 200-grain column with a weak liquid
 # (water holds a column this small: SPEC section 7, and README "size matters") at
@@ -26,7 +26,7 @@ DEMO = [
 
 
 def demo(out, backend=None):
-    from . import backends
+    from ..engines import backends
     backend = backend or backends.default()
     t0 = time.time()
     for scene, gamma_s, dt, kw, n_snapshots in DEMO:

@@ -22,14 +22,14 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .measures import hull_volume
-from .neighbours import Walls
-from .params import Liquid, Material, Numerics, ParameterError, Params
-from .reference import ReferenceEngine
-from .rundir import check_terminated
-from .timestep import critical_timesteps, sphere_mass
+from ..engines.neighbours import Walls
+from ..physics.params import Liquid, Material, Numerics, ParameterError, Params
+from ..engines.reference import ReferenceEngine
+from ..run.rundir import check_terminated
+from ..physics.timestep import critical_timesteps, sphere_mass
 
 CACHE_DIR = os.environ.get("WETLIB_CACHE", os.path.join(os.path.dirname(os.path.dirname(
-    os.path.abspath(__file__))), "cache"))
+    os.path.dirname(os.path.abspath(__file__)))), "cache"))
 
 
 def polydisperse_radii(n, d_min, d_max, rng):
@@ -56,7 +56,7 @@ def _builder():
 
     (Until MODEL_VERSION 2 the reference built every packing up to 5000 grains: a fresh
     machine's demo then spent 160 s of its 4 minutes in two small packings, against 21 s.)"""
-    from . import fast
+    from ..engines import fast
     return fast.FastEngine if fast.available() else ReferenceEngine
 
 
@@ -127,31 +127,43 @@ class ColumnSpec:
             raise ParameterError(f"width_y = {self.width_y!r} is outside the allowed range [2 d_max, inf)")
 
 
-def packing_sources(here=None):
-    """The wetlib modules on the path of a packing: packing.py and every module it imports,
-    transitively (read from their `from .x import` and `from . import x` lines, so a new
-    import counts at once)."""
-    here = here or os.path.dirname(os.path.abspath(__file__))
-    seen, todo = set(), ["packing"]
+WETLIB_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def packing_sources(root=None):
+    """The wetlib modules on the path of a packing (paths under the package root): this module
+    and every module it imports, transitively, read from their relative import lines (`from .x
+    import`, `from ..pkg.x import`, `from . import x`), so that a new import counts at once."""
+    root = root or WETLIB_DIR
+    seen, todo = set(), ["scenes/packing.py"]
     while todo:
-        mod = todo.pop()
-        if mod in seen or not os.path.exists(os.path.join(here, mod + ".py")):
+        path = todo.pop()
+        if path in seen or not os.path.exists(os.path.join(root, path)):
             continue
-        seen.add(mod)
-        with open(os.path.join(here, mod + ".py")) as f:
+        seen.add(path)
+        with open(os.path.join(root, path)) as f:
             text = f.read()
-        todo += re.findall(r"^\s*from \.(\w+) import", text, flags=re.M)
-        todo += re.findall(r"^\s*from \. import (\w+)", text, flags=re.M)
-    return sorted(m + ".py" for m in seen)
+        pkg = [p for p in os.path.dirname(path).split("/") if p]
+        for dots, name, names in re.findall(r"^\s*from (\.+)([\w.]*) import \(?([\w, ]*)", text, flags=re.M):
+            base = pkg[:len(pkg) - (len(dots) - 1)]
+            mod = base + (name.split(".") if name else [])
+            # the module itself, and each imported name that is a module of it (from . import x)
+            targets = ([mod] if name else []) + [mod + [n.split(" as ")[0].strip()]
+                                                 for n in names.split(",") if n.strip()]
+            for t in targets:
+                mod = "/".join(t)
+                todo.append(mod + ".py" if os.path.exists(os.path.join(root, mod + ".py"))
+                            else mod + "/__init__.py")
+    return sorted(seen)
 
 
-def _code_hash(here=None):
+def _code_hash(root=None):
     """Any change to a module on the packing's path makes a new cache key."""
-    here = here or os.path.dirname(os.path.abspath(__file__))
+    root = root or WETLIB_DIR
     h = hashlib.sha1()
-    for name in packing_sources(here):
+    for name in packing_sources(root):
         h.update(name.encode())
-        with open(os.path.join(here, name), "rb") as f:
+        with open(os.path.join(root, name), "rb") as f:
             h.update(f.read())
     return h.hexdigest()
 

@@ -23,9 +23,9 @@ import os
 
 import numpy as np
 
-from .params import Liquid, Material, Numerics, Params
-from .scenes import SceneSpec, WallSpec
-from .timestep import UnsafeTimeStep, check_timestep, critical_timesteps
+from ..physics.params import Liquid, Material, Numerics, Params
+from ..scenes import SceneSpec, WallSpec
+from ..physics.timestep import UnsafeTimeStep, check_timestep, critical_timesteps
 
 R0 = 5e-4
 
@@ -81,7 +81,7 @@ def two_body(params, R, v, test, duration):
 
 
 def unstable(params, R, v, test, backend, t_end):
-    from .runner import make_backend
+    from ..run.runner import make_backend
     spec = two_body(params, R, v, test, t_end)
     be = make_backend(spec, backend)
     fr = be.frame()
@@ -130,8 +130,8 @@ def observed_limit(mat, liq, R, v, test, backend, dt_pred):
 def override_outcome(mat, liq, R, v, test, backend, dt, t_end):
     """What the expert override does at the requested dt: the run's own blow-up detection
     (runner.simulate's energy guard and NaN check) or a clean finish."""
-    from .reference import BlowUp
-    from .runner import make_backend, simulate
+    from ..engines.reference import BlowUp
+    from ..run.runner import make_backend, simulate
     spec = two_body(case_params(mat, liq, dt), R, v, test, t_end)
     be = make_backend(spec, backend)
     try:
@@ -172,7 +172,7 @@ def stability(out, backends=("reference", "yade")):
                 row[f"note_{be}"] = note
         rows.append(row)
         print(json.dumps(row), flush=True)
-    from .rundir import write_json
+    from ..run.rundir import write_json
     write_json(os.path.join(out, "stability.json"), rows)
     cols = ["case", "test", "limiting_term", "predicted_dt"] + \
         [f"{k}_{b}" for b in backends for k in ("observed_dt", "ratio")] + ["check_at_8e-8"] + \

@@ -18,14 +18,15 @@ import time
 
 import numpy as np
 
-from . import __version__, measures
-from .forces import CapillaryLaw
+from .. import __version__
+from ..scenes import measures
+from ..physics.forces import CapillaryLaw
 from . import rundir
-from .errors import BlowUp
+from ..errors import BlowUp
 from .rundir import write_json
-from .scenes import SceneSpec
+from ..scenes import SceneSpec
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def git_commit():
@@ -45,18 +46,18 @@ def versions(backend_name):
     v = {"wetlib": __version__, "python": platform.python_version(), "numpy": np.__version__,
          "scipy": scipy.__version__, "matplotlib": matplotlib.__version__}
     if backend_name == "yade":
-        from .yade_env import yade_version
+        from ..engines.yade_env import yade_version
         v["yade"] = yade_version()
     if backend_name == "fast":
         import numba
-        from .fast import get_threads
+        from ..engines.fast import get_threads
         v["numba"] = numba.__version__
         v["fast_threads"] = get_threads()      # recorded; the result does not depend on it
     return v
 
 
 def make_backend(spec: SceneSpec, backend: str):
-    from .backends import make_backend as make
+    from ..engines.backends import make_backend as make
     return make(spec, backend)
 
 

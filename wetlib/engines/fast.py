@@ -53,7 +53,7 @@ _REQUESTED = None
 def set_threads(n):
     """Threads for the compiled loops (1 .. the cores numba sees)."""
     import numba
-    from .errors import ParameterError
+    from ..errors import ParameterError
     top = numba.config.NUMBA_NUM_THREADS
     if not isinstance(n, int) or not 1 <= n <= top:
         raise ParameterError(f"threads = {n!r} is outside the allowed range [1, {top}]")
@@ -252,7 +252,7 @@ def compile_kernels():
     periodic y and a fixed sphere touches each of them. Returns the seconds it took."""
     import time
     from .neighbours import Walls
-    from .params import Liquid, Params
+    from ..physics.params import Liquid, Params
     t0 = time.perf_counter()
     R = 5e-4
     e = FastEngine([[0, 0, R], [0, 2 * R, R], [2 * R, 0, R]], [R, R, R],
@@ -278,7 +278,7 @@ def compile_kernels():
     return time.perf_counter() - t0
 
 
-if __name__ == "__main__":      # `python3 -m wetlib.fast`: make setup pays the JIT cost once
+if __name__ == "__main__":      # `python3 -m wetlib.engines.fast`: make setup pays the JIT cost once
     if available():
         print(f"fast engine: kernels compiled or loaded from cache in {compile_kernels():.1f} s")
     else:

@@ -29,10 +29,10 @@ import sys
 import tempfile
 import time
 
-from .rundir import write_json
+from ..run.rundir import write_json
 
 PY = sys.executable
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 # (case label, backend, wet, bridge_every k, threads, grains, packing, energy budget)
 # packing "scene": the compression scene's relaxed 1000-grain aggregate; "tiled": copies of it
@@ -59,8 +59,8 @@ CASES = [
 
 def bench_spec(n, wet, k, packing_kind):
     import numpy as np
-    from . import scenes
-    from .params import Liquid, Numerics, Params
+    from .. import scenes
+    from ..physics.params import Liquid, Numerics, Params
     liq = Liquid(gamma_s=0.072) if wet else Liquid(gamma_s=0.0, eta=0.0)
     p = Params(liquid=liq, numerics=Numerics(bridge_every=k))
     if packing_kind == "scene":
@@ -85,10 +85,10 @@ def timed_steps(n):
 def worker(case, profile=None):
     """Run in a fresh process: time the steps of one case; the state's pair counts after."""
     label, backend, wet, k, threads, n, packing_kind, budget = case
-    from .runner import make_backend
+    from ..run.runner import make_backend
     spec = bench_spec(n, wet, k, packing_kind)
     if backend == "fast":
-        from .fast import set_threads
+        from ..engines.fast import set_threads
         set_threads(threads)
     steps = timed_steps(n)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -170,7 +170,7 @@ def _spawn(case, profile=None):
     # YADE's threads are OpenMP's; the fast engine's are numba's (set by the worker), and its
     # process keeps YADE's default of one OpenMP thread
     env = dict(os.environ, OMP_NUM_THREADS=str(threads) if backend == "yade" else "1")
-    cmd = [PY, "-m", "wetlib.bench", json.dumps(case)]
+    cmd = [PY, "-m", "wetlib.drivers.bench", json.dumps(case)]
     if profile:
         cmd.append(profile)
     return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True)
@@ -186,7 +186,7 @@ def _collect(proc):
 def compile_seconds():
     """The fast engine's first-call JIT cost, measured in a fresh numba cache."""
     with tempfile.TemporaryDirectory() as cache:
-        out = subprocess.run([PY, "-c", "from wetlib.fast import compile_kernels; "
+        out = subprocess.run([PY, "-c", "from wetlib.engines.fast import compile_kernels; "
                               "print(compile_kernels())"], cwd=ROOT, capture_output=True,
                              text=True, check=True, env=dict(os.environ, NUMBA_CACHE_DIR=cache))
     return float(out.stdout.strip().splitlines()[-1])
@@ -194,7 +194,7 @@ def compile_seconds():
 
 def bench(out, repeats=3, cases=None):
     os.makedirs(out, exist_ok=True)
-    from . import backends
+    from ..engines import backends
     have = set(backends.available())
     cases = [c for c in (cases or CASES) if c[1] in have]
     # build (and cache) every packing once, outside the timed runs
@@ -244,7 +244,7 @@ def _yade_profiles(out, rows):
 def _peer_rows(repeats):
     """LIGGGHTS and YADE's native law on the 1000-grain compression packing (same as ours)."""
     from . import peers
-    from .runner import make_backend
+    from ..run.runner import make_backend
     spec = bench_spec(1000, True, 1, "scene")
     V_b = make_backend(spec, "reference").V_b0
     steps = timed_steps(1000)
@@ -271,7 +271,7 @@ def _peer_rows(repeats):
 
 
 def _yade():
-    from .yade_env import yade_available
+    from ..engines.yade_env import yade_available
     return yade_available()
 
 
@@ -368,7 +368,7 @@ def _write(out, rows, notes):
         for r in rows:
             f.write(",".join(f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in cols) + "\n")
     os.replace(tmp, os.path.join(out, "bench.csv"))
-    from .runner import git_commit, versions
+    from ..run.runner import git_commit, versions
     v = versions("yade" if _yade() else "reference")
     try:
         import numba
@@ -388,7 +388,7 @@ def handover_worker(repeats=51):
     from collections import deque
     from itertools import repeat
     import numpy as np
-    from .runner import make_backend
+    from ..run.runner import make_backend
     be = make_backend(bench_spec(1000, True, 1, "scene"), "yade")
     be.advance(100)
     from yade import O, Vector3
@@ -443,7 +443,7 @@ def handover_worker(repeats=51):
 
 def write_handover(out):
     """results/bench/handover.csv: the hand-over ways, measured in one fresh YADE process."""
-    proc = subprocess.Popen([PY, "-m", "wetlib.bench", "handover"], cwd=ROOT, stdout=subprocess.PIPE,
+    proc = subprocess.Popen([PY, "-m", "wetlib.drivers.bench", "handover"], cwd=ROOT, stdout=subprocess.PIPE,
                             text=True, env=dict(os.environ, OMP_NUM_THREADS="1"))
     res = _collect(proc)
     path = os.path.join(out, "handover.csv")

@@ -28,9 +28,9 @@ from .bridges import LiquidBridges
 from .fast import CellList, bridge_arrays, law_vectors
 from .neighbours import pair_geometry
 from .backends import Frame, walls_of
-from .errors import BlowUp
-from .scenes import SceneSpec
-from .timestep import check_timestep, critical_timesteps
+from ..errors import BlowUp
+from ..scenes import SceneSpec
+from ..physics.timestep import check_timestep, critical_timesteps
 from .yade_env import import_yade
 
 yade = import_yade()

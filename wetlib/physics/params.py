@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Optional
 
 
-from .errors import ParameterError  # noqa: F401 - re-exported
+from ..errors import ParameterError  # noqa: F401 - re-exported
 
 
 def _check(name: str, value, low=None, high=None, low_open=False, high_open=False,

@@ -1,7 +1,7 @@
 """The work-precision report: errors against the converged run, chaotic floors, the
 deterministic window, observed order, the cheapest-setting table and the figures.
 
-Kept apart from the sweep (wetlib/workprecision.py) so that a change here redraws the report
+Kept apart from the sweep (wetlib/drivers/workprecision.py) so that a change here redraws the report
 from the stored runs (wp_SCENE.csv and its curves) without re-running them.
 """
 from __future__ import annotations
@@ -11,8 +11,8 @@ import os
 
 import numpy as np
 
-from .plots import _save
-from .rundir import write_table
+from ..run.plots import _save
+from ..run.rundir import write_table
 from .workprecision import CASES, DEPART, OUT, TWIN_SHIFTS, WPCase, make_spec, reference_method
 
 
@@ -69,7 +69,7 @@ def analyse(name, out=OUT):
 def largest_safe_dt(case: WPCase):
     """What the dt check accepts on this scene (safety x critical): a recommendation must be
     a setting a user can run without the override."""
-    from .runner import make_backend
+    from ..run.runner import make_backend
     be = make_backend(make_spec(case, case.dt0, 1), "reference")
     be.close()
     return be.dt_report.safe_dt
@@ -155,7 +155,7 @@ LINE_STYLE = {"reference, dt sweep": "o-", "YADE k = 1, dt sweep": "s-", "YADE d
 def plot_scene(out, name, case, df, floors, p, t_win):
     """Two panels, one idea: error against wall time, for the curve over the deterministic
     window and for the paper's scalar, each with its chaotic floor."""
-    from .plots import plt
+    from ..run.plots import plt
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
     ylabel = {"sigma_zz": "sigma_zz(t)", "E_cx_over_Ep0": "E_cx(t) / E_p0"}[case.curve]
     panels = [("window", f"rel. L2 error of {ylabel}, t < {t_win * 1e3:.3g} ms (-)"),
@@ -189,7 +189,7 @@ def plot_scene(out, name, case, df, floors, p, t_win):
 
 
 def plot_convergence(out):
-    from .plots import plt
+    from ..run.plots import plt
     fig, ax = plt.subplots(figsize=(6.0, 4.4))
     for i, name in enumerate(CASES):
         if CASES[name].k_only or not os.path.exists(os.path.join(out, f"wp_{name}.csv")):

@@ -15,7 +15,7 @@ import signal
 
 import numpy as np
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 # what a run directory holds: anything else in it is a user's, and the directory is not ours
 RUN_FILES = {"params.json", "timeseries.csv", "summary.json", "snapshots.npz", "vtk",

@@ -2,7 +2,7 @@
 slurmctld and slurmd on loopback, with a slurm.conf written for localhost into a directory.
 
 Used by tests/test_slurm.py (a pytest fixture) and runnable by hand:
-    sudo /usr/bin/python3 -m wetlib.slurm_local DIR   # starts it; prints `export SLURM_CONF=...`
+    sudo /usr/bin/python3 -m wetlib.drivers.slurm_local DIR   # starts it; prints `export SLURM_CONF=...`
 Needs root (munged runs as the munge user, slurmd as root). The packages are installed on
 demand (Debian's slurm-wlm and munge).
 """

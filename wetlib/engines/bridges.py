@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .forces import CapillaryLaw, viscous_force
+from ..physics.forces import CapillaryLaw, viscous_force
 from .neighbours import PairGeometry, PairTable
-from .errors import ParameterError
-from .params import Liquid
+from ..errors import ParameterError
+from ..physics.params import Liquid
 
 
 class LiquidBridges:

@@ -10,7 +10,7 @@ from .forces import lubrication_coefficient
 from .params import Liquid, Material, Numerics
 
 
-from .errors import UnsafeTimeStep  # noqa: F401 - re-exported
+from ..errors import UnsafeTimeStep  # noqa: F401 - re-exported
 
 
 def damped_oscillator_dt(k, m, c):

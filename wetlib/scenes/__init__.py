@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import measures, packing
-from .params import ParameterError, Params
-from .timestep import check_timestep, critical_timesteps
+from ..physics.params import ParameterError, Params
+from ..physics.timestep import check_timestep, critical_timesteps
 
 
 @dataclass

@@ -18,8 +18,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
-from .errors import ParameterError  # noqa: E402
-from .measures import running_mean  # noqa: E402
+from ..errors import ParameterError  # noqa: E402
+from ..scenes.measures import running_mean  # noqa: E402
 from .rundir import load_run  # noqa: E402
 from .rundir import run_label as _label  # noqa: E402
 

@@ -5,7 +5,7 @@ import numpy as np
 
 from .backends import Frame, walls_of
 from .reference import ReferenceEngine
-from .scenes import SceneSpec
+from ..scenes import SceneSpec
 
 
 class ReferenceBackend:

@@ -1,7 +1,7 @@
 """Study tables on a Slurm cluster: the rows not done, as job arrays, and their state.
 
-    python3 -m wetlib.study submit NAME [--quick] [--backend B] [--partition P] [--account A] [--dry-run]
-    python3 -m wetlib.study status NAME [--quick] [--backend B]
+    python3 -m wetlib.drivers.study submit NAME [--quick] [--backend B] [--partition P] [--account A] [--dry-run]
+    python3 -m wetlib.drivers.study status NAME [--quick] [--backend B]
 
 A row is defined once, by its table (`study.read_rows`); "done" is decided as for make, by the
 hash in its summary.json. A submission writes one sbatch script: one array task a row, each
@@ -26,8 +26,8 @@ import sys
 import time
 
 from . import study
-from .errors import ParameterError
-from .rundir import write_json
+from ..errors import ParameterError
+from ..run.rundir import write_json
 
 PY = "/usr/bin/python3"
 # particle-steps per second on one core, 1000-grain wet aggregate (make bench, results/bench/):
@@ -45,8 +45,8 @@ TIME_TIERS_MIN = (10, 30, 60, 120, 240, 480, 960, 1440, 2880, 5760)
 def row_cost(name, rid, row, backend, quick):
     """(grains, steps) of a row: its scene is built as the run builds it (packings are cached,
     so the first estimate on a machine may build them)."""
-    from . import scenes
-    from .runner import output_grid
+    from .. import scenes
+    from ..run.runner import output_grid
     be = row["backend"] or backend
     spec = scenes.SCENES[row["scene"]](study.row_params(row, be), **row["scene_kwargs"])
     k_out, n_rows = output_grid(spec)
@@ -65,7 +65,7 @@ def _row_command(name, backend, threads, quick):
     """The command make runs for a row (Makefile, STUDY_template), the row id left as $ROW."""
     base = study.out_dir(name, quick)
     log = os.path.join(base, "$ROW.log")
-    run = (f"{PY} -m wetlib.study run {name} $ROW --backend {backend} --threads {threads}"
+    run = (f"{PY} -m wetlib.drivers.study run {name} $ROW --backend {backend} --threads {threads}"
            f"{' --quick' if quick else ''}")
     # the lock: one run of a row at a time, whoever started it; busy -> exit 75, log untouched
     return (f'flock -n -E 75 {shlex.quote(base)}/"$ROW".lock '
@@ -212,7 +212,7 @@ def submit(name, quick=False, backend=study.DEFAULT_BACKEND, threads=1, partitio
                f"--output={base}/.slurm/figures_%j.out", "--time=30"]
         fig += [f"--partition={partition}"] if partition else []
         fig += [f"--account={account}"] if account else []
-        cmd = f"cd {shlex.quote(study.ROOT)} && {PY} -m wetlib.study figure {name}{' --quick' if quick else ''}"
+        cmd = f"cd {shlex.quote(study.ROOT)} && {PY} -m wetlib.drivers.study figure {name}{' --quick' if quick else ''}"
         jobs.append(_sbatch(fig + ["--wrap", cmd]))
         print(f"study {name}: job {jobs[-1]} redraws the figures after them", file=stream)
         return jobs

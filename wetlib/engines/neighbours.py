@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .forces import cross
+from ..physics.forces import cross
 
 
 @dataclass

@@ -18,9 +18,9 @@ from typing import Callable, Optional, Protocol
 
 import numpy as np
 
-from .errors import Unsupported
+from ..errors import Unsupported
 from .neighbours import Walls
-from .scenes import SceneSpec
+from ..scenes import SceneSpec
 
 
 @dataclass

@@ -13,14 +13,14 @@ import math
 import numpy as np
 
 from .bridges import LiquidBridges
-from .forces import cross, normal_contact_force, rotate_spring, tangential_force
+from ..physics.forces import cross, normal_contact_force, rotate_spring, tangential_force
 from .neighbours import (PairTable, VerletList, Walls, contact_kinematics, pair_geometry,
                          pair_sum)
-from .params import Params
-from .timestep import check_timestep, critical_timesteps, sphere_mass
+from ..physics.params import Params
+from ..physics.timestep import check_timestep, critical_timesteps, sphere_mass
 
 
-from .errors import BlowUp  # noqa: F401 - re-exported
+from ..errors import BlowUp  # noqa: F401 - re-exported
 
 
 class ReferenceEngine:

@@ -1,12 +1,12 @@
 """Parameter sweeps: studies/<name>.csv holds one row a run; the Makefile makes one target a
 row that is not done.
 
-    python3 -m wetlib.study status NAME [--quick] [--backend B]   # done, stale (why), missing;
+    python3 -m wetlib.drivers.study status NAME [--quick] [--backend B]   # done, stale (why), missing;
                                                                   # running, pending, failed on Slurm
-    python3 -m wetlib.study todo NAME [--quick] [--backend B] [--stale]   # the rows to run
-    python3 -m wetlib.study run NAME ID [--backend B] [--quick]
-    python3 -m wetlib.study figure NAME [--quick]
-    python3 -m wetlib.study submit NAME [--quick] [--partition P] [--dry-run]   # Slurm (slurm.py)
+    python3 -m wetlib.drivers.study todo NAME [--quick] [--backend B] [--stale]   # the rows to run
+    python3 -m wetlib.drivers.study run NAME ID [--backend B] [--quick]
+    python3 -m wetlib.drivers.study figure NAME [--quick]
+    python3 -m wetlib.drivers.study submit NAME [--quick] [--partition P] [--dry-run]   # Slurm (slurm.py)
 
 A row is done when its summary.json records row_hash(row, backend): decided by content, never
 by file times. Empty cells take the study's defaults; `backend_override` pins a row to one
@@ -23,10 +23,10 @@ import os
 import re
 import sys
 
-from .errors import BlowUp, ParameterError
-from .rundir import write_table
+from ..errors import BlowUp, ParameterError
+from ..run.rundir import write_table
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 # scene, defaults at study size, defaults at QUICK=1, the numerics (study size, QUICK=1).
 # Study size takes the liquid engine every k = 10 steps: `make workprecision` measured its
@@ -75,8 +75,9 @@ def read_rows(name, quick):
     """The table's rows, each checked before anything runs: a safe unique id, known columns,
     numbers in range, a known backend (ParameterError naming the file, line and column)."""
     import inspect
-    from . import backends, scenes
-    from .params import Liquid, Numerics, Params
+    from ..engines import backends
+    from .. import scenes
+    from ..physics.params import Liquid, Numerics, Params
     scene, full, small, numerics_by_size = STUDIES[name]
     numerics = numerics_by_size[1 if quick else 0]
     scene_keys = set(inspect.signature(scenes.SCENES[scene]).parameters) - {"params"}
@@ -143,7 +144,7 @@ def read_rows(name, quick):
 
 def row_hash(row, backend):
     """What defines a row's result: its definition, the engine, and the model version."""
-    from . import MODEL_VERSION
+    from .. import MODEL_VERSION
     text = json.dumps({"row": row, "backend": backend, "model_version": MODEL_VERSION},
                       sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -151,7 +152,7 @@ def row_hash(row, backend):
 
 def row_state(name, rid, row, backend, quick):
     """('done' | 'stale' | 'missing', why) for one row, read from its summary.json alone."""
-    from . import MODEL_VERSION
+    from .. import MODEL_VERSION
     be = row["backend"] or backend
     path = os.path.join(out_dir(name, quick), rid, "summary.json")
     if not os.path.exists(path):
@@ -205,8 +206,8 @@ def row_params(row, backend):
     setting for the liquid: an engine without multi-rate computes every force every step, and
     a dry row has no liquid forces to hold (both run at k = 1, exact; the engines refuse k > 1
     there rather than record a setting they do not apply)."""
-    from . import backends
-    from .params import Liquid, Numerics, Params
+    from ..engines import backends
+    from ..physics.params import Liquid, Numerics, Params
     numerics = dict(row["numerics"])
     liquid = Liquid(**row["liquid"])
     if not backends.info(backend).multirate or liquid.is_dry:
@@ -216,9 +217,9 @@ def row_params(row, backend):
 
 def run(name, rid, backend, quick):
     """Run one row from the table itself (not from a file that make's times could outdate)."""
-    from . import MODEL_VERSION, scenes
-    from .plots import plot_run
-    from .runner import run_scene
+    from .. import MODEL_VERSION, scenes
+    from ..run.plots import plot_run
+    from ..run.runner import run_scene
     row = read_rows(name, quick)[rid]
     be = row["backend"] or backend
     spec = scenes.SCENES[row["scene"]](row_params(row, be), **row["scene_kwargs"])
@@ -233,7 +234,7 @@ def run(name, rid, backend, quick):
 # ------------------------------------------------------------------ figures and tables
 def _load(name, quick):
     """The finished rows of a study: its row definition, and the run read back (load_run)."""
-    from .rundir import load_run
+    from ..run.rundir import load_run
     base = out_dir(name, quick)
     runs = {}
     for rid, row in read_rows(name, quick).items():
@@ -245,7 +246,7 @@ def _load(name, quick):
 
 
 def _smooth(y):
-    from .measures import running_mean
+    from ..scenes.measures import running_mean
     return running_mean(y)
 
 
@@ -268,7 +269,7 @@ def _table(base, name, runs, extra=None):
 
 
 def _save(fig, path):
-    from .plots import _save as save
+    from ..run.plots import _save as save
     save(fig, path)
 
 
@@ -279,7 +280,7 @@ def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time
     ids = [rid for rid in ids if rid in runs]
     if not ids:          # none of its rows has run yet: no empty figure
         return
-    from .plots import plt
+    from ..run.plots import plt
     fig, ax = plt.subplots(figsize=(6, 4))
     for rid in ids:
         ts = runs[rid]["ts"]
@@ -397,7 +398,7 @@ def impact_figures(base, name, quick, runs):
 
 def collapse_figures(base, name, quick, runs):
     gam = _default_rows(runs)
-    from .params import Liquid
+    from ..physics.params import Liquid
     ids = _tension_rows(runs, "_a2")
     ep0 = lambda ts, r: ts["E_p"].iloc[0]
     _curves(base, "fig6a_collapse_Ecx.png", runs, ids, "E_cx", "E_cx / E_p0 (-)",
@@ -453,7 +454,7 @@ def _ensemble(base, name, runs, measure, ylabel, title):
         return
     df = pd.DataFrame(rows).sort_values("gamma_s")
     write_table(df, os.path.join(base, f"{name}_ensemble.csv"))
-    from .plots import plt
+    from ..run.plots import plt
     fig, ax = plt.subplots(figsize=(5, 4))
     lo, hi = int(df["n_packings"].min()), int(df["n_packings"].max())
     ax.errorbar(df["gamma_s"], df[f"{measure}_mean"], yerr=df[f"{measure}_std"], fmt="o-", capsize=4,
@@ -467,7 +468,7 @@ def _ensemble(base, name, runs, measure, ylabel, title):
 
 def _rumpf_plot(base, runs, ids, dry_peak):
     """Peak stress against surface tension beside Rumpf's estimate (plus the dry peak)."""
-    from .plots import plt
+    from ..run.plots import plt
     g = [runs[r]["row"]["liquid"].get("gamma_s", 0.072) for r in ids]
     peak = [runs[r]["summary"]["peak_sigma_zz"] for r in ids]
     sr = [runs[r]["meta"]["derived"]["scene"]["rumpf_stress"] for r in ids]
@@ -515,7 +516,7 @@ def lube_comparison(runs):
 def _lube_plot(base, runs):
     """Dry runout against aspect ratio beside Lube et al. (2005), both published branches."""
     import numpy as np
-    from .plots import plt
+    from ..run.plots import plt
     from .laws import LUBE_2005 as L, lube_runout
     sel, pts = _dry_runouts(runs)
     if len(pts) < 2:
@@ -572,7 +573,7 @@ def _cohesion_plot(base, runs_by_quick):
     H0 / l orders them, the size dependence is this one number."""
     import math
     import numpy as np
-    from .plots import plt
+    from ..run.plots import plt
     fig, ax = plt.subplots(figsize=(5.5, 4))
     drawn = False
     for quick, runs in sorted(runs_by_quick.items()):
@@ -613,12 +614,12 @@ def _cohesion_plot(base, runs_by_quick):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python3 -m wetlib.study", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python3 -m wetlib.drivers.study", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("cmd", choices=["todo", "status", "run", "figure", "submit"])
     ap.add_argument("name", choices=sorted(STUDIES))
     ap.add_argument("row", nargs="?")
-    from . import backends
+    from ..engines import backends
     ap.add_argument("--backend", default=DEFAULT_BACKEND, choices=backends.names())
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--stale", action="store_true", help="todo: re-run stale rows too")
@@ -628,7 +629,7 @@ def main(argv=None):
     ap.add_argument("--account", help="submit: the Slurm account")
     ap.add_argument("--dry-run", action="store_true", help="submit: print the scripts only")
     a = ap.parse_args(argv)
-    from .rundir import Terminated, terminate_cleanly
+    from ..run.rundir import Terminated, terminate_cleanly
     terminate_cleanly()           # scancel and Slurm's time limit send SIGTERM: stop cleanly
     try:
         if a.cmd == "todo":
@@ -648,7 +649,7 @@ def main(argv=None):
             rows = read_rows(a.name, a.quick)
             if a.row not in rows:
                 raise ParameterError(f"row = {a.row!r} is not in studies/{a.name}.csv")
-            from .cli import set_threads
+            from ..cli import set_threads
             set_threads(read_rows(a.name, a.quick)[a.row]["backend"] or a.backend, a.threads)
             run(a.name, a.row, a.backend, a.quick)
             return 0

@@ -1,0 +1,1 @@
+"""The model: validated parameters, the force law (NumPy), critical time steps."""
