@@ -186,36 +186,14 @@ def cmd_run(args):
     return 0
 
 
-def main(argv=None):
+def exit_status(command, kept="nothing was written (an earlier result is kept)"):
+    """Run command(); the package's errors become one line on stderr and an exit status: 2 bad
+    input (ParameterError, UnsafeTimeStep, Unsupported), 3 diverged, 130 interrupted,
+    143 terminated. SIGTERM stops a run at its next output row (its temporary folder removed)."""
     from .run.rundir import Terminated, terminate_cleanly
-    args = build_parser().parse_args(argv)
-    terminate_cleanly()          # SIGTERM stops a run at its next output row; its temporary folder is removed
+    terminate_cleanly()
     try:
-        if args.cmd == "run":
-            return cmd_run(args)
-        if args.cmd == "demo":
-            from .drivers.demo import demo
-            return demo(args.out, args.backend)
-        if args.cmd == "plot":
-            from .run.plots import plot_run
-            from .run.rundir import is_run_dir
-            if not is_run_dir(args.run_dir):
-                raise ParameterError(f"run_dir = {args.run_dir!r} is not a run directory "
-                                     "(no params.json of a wetlib run there)")
-            plot_run(args.run_dir)
-            return 0
-        if args.cmd == "movie":
-            from .run.plots import grain_movie
-            from .run.rundir import is_run_dir
-            if not is_run_dir(args.run_dir):
-                raise ParameterError(f"run_dir = {args.run_dir!r} is not a run directory "
-                                     "(no params.json of a wetlib run there)")
-            _check_range("--fps", args.fps, FPS)
-            print(grain_movie(args.run_dir, args.fps))
-            return 0
-        if args.cmd == "bench":
-            from .drivers.bench import bench
-            return bench(args.out, repeats=args.repeats)
+        return command()
     except ParameterError as exc:          # includes UnsafeTimeStep and Unsupported
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -223,11 +201,44 @@ def main(argv=None):
         print(f"error: simulation diverged: {exc}", file=sys.stderr)
         return 3
     except KeyboardInterrupt:
-        print("interrupted: nothing was written (an earlier result is kept)", file=sys.stderr)
+        print(f"interrupted: {kept}", file=sys.stderr)
         return 130
     except Terminated:
-        print("terminated: nothing was written (an earlier result is kept)", file=sys.stderr)
+        print(f"terminated: {kept}", file=sys.stderr)
         return 143
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    return exit_status(lambda: _command(args))
+
+
+def _command(args):
+    if args.cmd == "run":
+        return cmd_run(args)
+    if args.cmd == "demo":
+        from .drivers.demo import demo
+        return demo(args.out, args.backend)
+    if args.cmd == "plot":
+        from .run.plots import plot_run
+        from .run.rundir import is_run_dir
+        if not is_run_dir(args.run_dir):
+            raise ParameterError(f"run_dir = {args.run_dir!r} is not a run directory "
+                                 "(no params.json of a wetlib run there)")
+        plot_run(args.run_dir)
+        return 0
+    if args.cmd == "movie":
+        from .run.plots import grain_movie
+        from .run.rundir import is_run_dir
+        if not is_run_dir(args.run_dir):
+            raise ParameterError(f"run_dir = {args.run_dir!r} is not a run directory "
+                                 "(no params.json of a wetlib run there)")
+        _check_range("--fps", args.fps, FPS)
+        print(grain_movie(args.run_dir, args.fps))
+        return 0
+    if args.cmd == "bench":
+        from .drivers.bench import bench
+        return bench(args.out, repeats=args.repeats)
     return 1
 
 

@@ -23,7 +23,7 @@ import os
 import re
 import sys
 
-from ..errors import BlowUp, ParameterError
+from ..errors import ParameterError
 from ..run.rundir import write_table
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -629,40 +629,34 @@ def main(argv=None):
     ap.add_argument("--account", help="submit: the Slurm account")
     ap.add_argument("--dry-run", action="store_true", help="submit: print the scripts only")
     a = ap.parse_args(argv)
-    from ..run.rundir import Terminated, terminate_cleanly
-    terminate_cleanly()           # scancel and Slurm's time limit send SIGTERM: stop cleanly
-    try:
-        if a.cmd == "todo":
-            print(" ".join(todo(a.name, a.quick, a.backend, a.stale)))
-            return 0
-        if a.cmd == "status":            # make's view, plus Slurm's where rows were submitted
-            from .slurm import status as slurm_status
-            slurm_status(a.name, a.quick, a.backend)
-            return 0
-        if a.cmd == "submit":
-            from .slurm import submit
-            submit(a.name, a.quick, a.backend, a.threads, a.partition, a.account, a.dry_run)
-            return 0
-        if a.cmd == "run":
-            if not a.row:
-                ap.error("run needs a row id")
-            rows = read_rows(a.name, a.quick)
-            if a.row not in rows:
-                raise ParameterError(f"row = {a.row!r} is not in studies/{a.name}.csv")
-            from ..cli import set_threads
-            set_threads(read_rows(a.name, a.quick)[a.row]["backend"] or a.backend, a.threads)
-            run(a.name, a.row, a.backend, a.quick)
-            return 0
-        return figure(a.name, a.quick)
-    except ParameterError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except BlowUp as exc:
-        print(f"error: simulation diverged: {exc}", file=sys.stderr)
-        return 3
-    except Terminated:
-        print("terminated: this row wrote nothing (an earlier result is kept)", file=sys.stderr)
-        return 143
+    # scancel and Slurm's time limit send SIGTERM: the row stops cleanly (exit 143)
+    from ..cli import exit_status
+    return exit_status(lambda: _command(a, ap), kept="this row wrote nothing (an earlier result is kept)")
+
+
+def _command(a, ap):
+    if a.cmd == "todo":
+        print(" ".join(todo(a.name, a.quick, a.backend, a.stale)))
+        return 0
+    if a.cmd == "status":            # make's view, plus Slurm's where rows were submitted
+        from .slurm import status as slurm_status
+        slurm_status(a.name, a.quick, a.backend)
+        return 0
+    if a.cmd == "submit":
+        from .slurm import submit
+        submit(a.name, a.quick, a.backend, a.threads, a.partition, a.account, a.dry_run)
+        return 0
+    if a.cmd == "run":
+        if not a.row:
+            ap.error("run needs a row id")
+        rows = read_rows(a.name, a.quick)
+        if a.row not in rows:
+            raise ParameterError(f"row = {a.row!r} is not in studies/{a.name}.csv")
+        from ..cli import set_threads
+        set_threads(read_rows(a.name, a.quick)[a.row]["backend"] or a.backend, a.threads)
+        run(a.name, a.row, a.backend, a.quick)
+        return 0
+    return figure(a.name, a.quick)
 
 
 if __name__ == "__main__":
