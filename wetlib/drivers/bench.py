@@ -194,6 +194,8 @@ def compile_seconds():
 
 def bench(out, repeats=3, cases=None):
     os.makedirs(out, exist_ok=True)
+    from ..run.runner import git_commit
+    commit = git_commit()        # now: the profiles written below would make the tree dirty
     from ..engines import backends
     have = set(backends.available())
     cases = [c for c in (cases or CASES) if c[1] in have]
@@ -217,7 +219,7 @@ def bench(out, repeats=3, cases=None):
     if "yade" in have:
         notes.update(_yade_profiles(out, rows))
         write_handover(out)
-    _write(out, rows, notes)
+    _write(out, rows, notes, commit)
     return 0
 
 
@@ -357,7 +359,7 @@ def _notes(rows):
     return notes
 
 
-def _write(out, rows, notes):
+def _write(out, rows, notes, commit):
     cols = ["case", "backend", "n_particles", "n_steps", "wall_s", "particle_steps_per_s",
             "ns_per_particle_step", "ratio_to_yade_dry", "threads", "bridge_every",
             "energy_budget", "packing", "contacts_per_grain", "bridges_per_grain",
@@ -368,7 +370,7 @@ def _write(out, rows, notes):
         for r in rows:
             f.write(",".join(f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]) for c in cols) + "\n")
     os.replace(tmp, os.path.join(out, "bench.csv"))
-    from ..run.runner import git_commit, versions
+    from ..run.runner import versions
     v = versions("yade" if _yade() else "reference")
     try:
         import numba
@@ -376,7 +378,7 @@ def _write(out, rows, notes):
     except ImportError:
         pass
     write_json(os.path.join(out, "bench.json"), {"rows": rows, "notes": notes, "versions": v,
-                                                 "git_commit": git_commit()})
+                                                 "git_commit": commit})
     print(open(os.path.join(out, "bench.csv")).read())
     print(json.dumps(notes, indent=1))
 
