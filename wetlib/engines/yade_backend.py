@@ -63,9 +63,10 @@ def _gather(vecs, n):
 class LiquidEngine:
     """Python-side liquid-bridge force engine (see module docstring).
 
-    Each call: one bulk read of the positions (and velocities when eta > 0), one compiled
-    kernel (fast_kernels.liquid_forces: the bridge life cycle, the force law and the sums per
-    body, the same code as the fast engine's step), then the forces handed to YADE. The
+    Each call: one bulk read of the positions (`_read_state`, with the compiled
+    fast_kernels.liquid_state for velocities and the skin check), one compiled kernel
+    (fast_kernels.liquid_forces: the bridge life cycle, the force law and the sums per body,
+    the same code as the fast engine's step), then the forces handed to YADE (`_apply`). The
     neighbour list is the fast engine's compiled cell list with a Verlet skin.
     """
 
