@@ -1,4 +1,5 @@
-"""Liquid-bridge state and forces, shared by both backends (SPEC sections 3-4).
+"""The bridge table every engine keeps its bridges in, wetting, and the life cycle and forces
+in NumPy (the reference engine's; the compiled twin is fast_kernels._bridge). SPEC sections 3-4.
 
 Life cycle (hysteresis): a bridge forms only when its two surfaces touch
 (delta <= 0), lives while delta <= d_rupt, and is gone once delta > d_rupt
