@@ -396,15 +396,12 @@ def handover_worker(repeats=51):
     from yade import O, Vector3
     L = be.liquid
     mobile = np.nonzero(~L.fixed)[0]
-
-    def forces_now():
-        f = L.tot[mobile]
-        has = np.any(f != 0.0, axis=1)
-        return mobile[has], f[has]
-    body, F = forces_now()
+    F_all = L.tot[mobile].copy()
+    has = np.any(F_all != 0.0, axis=1)
+    body, F = mobile[has], F_all[has]
     ids, fl = body.tolist(), F.tolist()
     be.advance(10)                        # k = 10 steps later: which forces changed?
-    body2, F2 = forces_now()
+    F_all2 = L.tot[mobile].copy()
     addF, setP = O.forces.addF, O.forces.setPermF
 
     def loop_addF():
@@ -412,10 +409,10 @@ def handover_worker(repeats=51):
             addF(b, f)
 
     def changed_only():
-        # setPermF only where the force differs from the one held (same bodies here)
-        ch = np.nonzero(np.any(F2 != F, axis=1))[0]
-        deque(map(setP, body2[ch].tolist(), F2[ch].tolist()), 0)
-    all_ids, all_f = mobile.tolist(), L.tot[mobile].tolist()
+        # setPermF only where the force differs from the one held
+        ch = np.nonzero(np.any(F_all2 != F_all, axis=1))[0]
+        deque(map(setP, mobile[ch].tolist(), F_all2[ch].tolist()), 0)
+    all_ids, all_f = mobile.tolist(), F_all.tolist()
     ways = [
         ("addF, Python for loop, lists", "", loop_addF),
         ("addF, map, lists", "kept for k = 1", lambda: deque(map(addF, ids, fl), 0)),
@@ -438,7 +435,7 @@ def handover_worker(repeats=51):
         us = statistics.median(ts) * 1e6
         rows.append({"way": name, "us_per_handover": us, "bodies": len(ids),
                      "ns_per_body": us * 1e3 / len(ids), "note": note})
-    changed = int(np.any(F2 != F, axis=1).sum()) if len(body2) == len(body) else len(body2)
+    changed = int(np.any(F_all2 != F_all, axis=1).sum())
     be.close()
     return {"rows": rows, "changed_over_10_steps": changed, "bodies": len(ids)}
 

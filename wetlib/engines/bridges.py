@@ -95,6 +95,14 @@ class LiquidBridges:
               if self.liquid.eta > 0 else zero)
         return fc, fv
 
+    def add_events(self, formed, ruptured):
+        """Add bridge events a compiled kernel counted per pair to the totals, and clear those
+        counters (before the pairs change at a rebuild, and when a frame reads the totals)."""
+        self.n_formed += int(formed.sum())
+        self.n_ruptured += int(ruptured.sum())
+        formed[:] = 0
+        ruptured[:] = 0
+
     def pairs(self, n_total):
         """(i, j) of the live bridges; n_total = particles + walls (the key base)."""
         k = self.table.keys[self.table["alive"]]

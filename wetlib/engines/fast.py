@@ -114,12 +114,8 @@ class FastEngine(ReferenceEngine):
         self.ruptured = np.zeros(npair, dtype=np.int64)
 
     def _collect_counts(self):
-        """Bridge events counted per pair in the kernel, summed before the pairs change."""
         if getattr(self, "formed", None) is not None and self.bridges is not None:
-            self.bridges.n_formed += int(self.formed.sum())
-            self.bridges.n_ruptured += int(self.ruptured.sum())
-            self.formed[:] = 0
-            self.ruptured[:] = 0
+            self.bridges.add_events(self.formed, self.ruptured)
 
     def _bridge_arrays(self):
         if self.bridges is None:

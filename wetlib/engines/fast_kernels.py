@@ -233,6 +233,18 @@ def _wall_gap(i, w, pos, Ri, wpts, wnrm):
     return delta, -wnrm[w, 0], -wnrm[w, 1], -wnrm[w, 2]
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _wall_shift(wpts, ref_wpts):
+    """The largest wall displacement since the neighbour list was built (its rebuild test)."""
+    mw2 = 0.0
+    for w in range(wpts.shape[0]):
+        d0 = wpts[w, 0] - ref_wpts[w, 0]
+        d1 = wpts[w, 1] - ref_wpts[w, 1]
+        d2 = wpts[w, 2] - ref_wpts[w, 2]
+        mw2 = max(mw2, d0 * d0 + d1 * d1 + d2 * d2)
+    return math.sqrt(mw2)
+
+
 # -------------------------------------------------------------------------- liquid layer
 @njit(cache=True, inline="always", error_model="numpy")
 def _bridge(k, delta, vn, Ri, Rj, wall, alive, Vb, Rb, lam, d_rupt, formed, ruptured, prm, flg):
@@ -420,13 +432,7 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
         m2 = 0.0
         for p in range(n):
             m2 = max(m2, disp2[p])
-        mw2 = 0.0
-        for w in range(nw):
-            dw0 = wpts[w, 0] - ref_wpts[w, 0]
-            dw1 = wpts[w, 1] - ref_wpts[w, 1]
-            dw2 = wpts[w, 2] - ref_wpts[w, 2]
-            mw2 = max(mw2, dw0 * dw0 + dw1 * dw1 + dw2 * dw2)
-        if math.sqrt(m2) + math.sqrt(mw2) > prm[P_HALF_SKIN]:
+        if math.sqrt(m2) + _wall_shift(wpts, ref_wpts) > prm[P_HALF_SKIN]:
             break
         record = rec if step == n_steps - 1 else rec[:0]
         for k in prange(npair):
@@ -521,13 +527,7 @@ def liquid_state(x, y, z, pos, prev, vel, tau, ref_pos, wpts, ref_wpts):
         d1 = pos[p, 1] - ref_pos[p, 1]
         d2 = pos[p, 2] - ref_pos[p, 2]
         m2 = max(m2, d0 * d0 + d1 * d1 + d2 * d2)
-    mw2 = 0.0
-    for w in range(wpts.shape[0]):
-        d0 = wpts[w, 0] - ref_wpts[w, 0]
-        d1 = wpts[w, 1] - ref_wpts[w, 1]
-        d2 = wpts[w, 2] - ref_wpts[w, 2]
-        mw2 = max(mw2, d0 * d0 + d1 * d1 + d2 * d2)
-    return math.sqrt(m2) + math.sqrt(mw2)
+    return math.sqrt(m2) + _wall_shift(wpts, ref_wpts)
 
 
 @njit(cache=True, error_model="numpy")

@@ -140,12 +140,6 @@ class VerletList:
     def keys(self, n, n_walls):
         return self.i * (n + n_walls) + self.j
 
-    def update(self, pos, walls: Walls) -> bool:
-        """Rebuild if needed; True when the pair arrays changed."""
-        if self.needs_rebuild(pos, walls):
-            self.build(pos, walls)
-            return True
-        return False
 
 
 class PairTable:

@@ -101,7 +101,6 @@ class LiquidEngine:
         self.pos, self.prev, self.vel = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
         self.prev_iter = None
         self.timers = None                        # dict phase -> seconds, when profiling
-        self.calls = 0
         self.error = None                         # an exception raised inside YADE's step
 
     def _read_state(self):
@@ -145,12 +144,8 @@ class LiquidEngine:
         return self.pos, self.vel
 
     def _collect_counts(self):
-        """Bridge events counted per pair in the kernel, summed before the pairs change."""
         if getattr(self, "formed", None) is not None:
-            self.bridges.n_formed += int(self.formed.sum())
-            self.bridges.n_ruptured += int(self.ruptured.sum())
-            self.formed[:] = 0
-            self.ruptured[:] = 0
+            self.bridges.add_events(self.formed, self.ruptured)
 
     def wet(self, V_solid):
         pos, vel = self._read_state()
@@ -194,7 +189,6 @@ class LiquidEngine:
 
     def _forces(self):
         # YADE's PyRunner calls this every k-th step (iterPeriod = k)
-        self.calls += 1
         t = time.perf_counter() if self.timers is not None else 0.0
         pos, vel = self._read_state()
         t = self._tick("state reads + neighbours", t)
