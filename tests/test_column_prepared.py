@@ -133,3 +133,20 @@ def test_fronts_ignore_grains_off_the_bed():
 def test_bad_column_preparation_refused(kw, name):
     with pytest.raises(ParameterError, match=name):
         scenes.column(WEAK, n=N, **kw)
+
+
+def test_bed_grains_make_no_pair_with_the_back_wall(columns):
+    """The bed's fixed grains sit half inside the back wall (x = 0). Neither side of such a pair
+    moves, so it must not be a pair: it would add a constant elastic energy (0.64 J here, five
+    orders above E_p) to the budget and hide its error under that scale."""
+    from wetlib.run.runner import make_backend
+    settled, _ = columns
+    be = make_backend(settled, "reference")
+    be.advance(10)
+    e = be.engine
+    v = e.verlet
+    assert not np.any(e.fixed[v.i] & (v.j >= e.n))
+    E = e.energies()
+    # the settled column's elastic energy is its weight on kn-springs: m g delta ~ 1e-11 J, far
+    # below its potential energy (1e-5 J)
+    assert E["E_el"] < 1e-4 * E["E_p"]

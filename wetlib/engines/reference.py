@@ -14,7 +14,7 @@ import numpy as np
 
 from .bridges import LiquidBridges
 from ..physics.forces import cross, normal_contact_force, rotate_spring, tangential_force
-from .neighbours import (PairTable, VerletList, Walls, contact_kinematics, pair_geometry,
+from .neighbours import (PairTable, moving_pairs, VerletList, Walls, contact_kinematics, pair_geometry,
                          pair_sum)
 from ..physics.params import Params
 from ..physics.timestep import check_timestep, critical_timesteps, sphere_mass
@@ -61,9 +61,8 @@ class ReferenceEngine:
         reach = 0.0
         if self.bridges is not None and self.bridges.V_b0 is not None:
             reach = self.bridges.d_rupt_max()
-        fixed_ = self.fixed
         self.verlet = self.neighbour_list(self.radii, reach, num.skin_rel * self.d_mean, period_y,
-                                 pair_filter=lambda i, j: ~(fixed_[i] & fixed_[np.minimum(j, n - 1)] & (j < n)))
+                                          pair_filter=moving_pairs(self.fixed))
         self.contacts = PairTable(u=(0.0, (3,)), n_prev=(0.0, (3,)))
         self.energy = dict(D_normal=0.0, D_tangential=0.0, D_lubrication=0.0,
                            W_capillary=0.0, W_walls=0.0)

@@ -26,7 +26,7 @@ from itertools import repeat
 from . import fast_kernels as K
 from .bridges import LiquidBridges
 from .fast import CellList, bridge_arrays, law_vectors
-from .neighbours import pair_geometry
+from .neighbours import moving_pairs, pair_geometry
 from .backends import Frame, walls_of
 from ..errors import BlowUp
 from ..scenes import SceneSpec
@@ -83,12 +83,11 @@ class LiquidEngine:
         self.delta0 = delta0
         self.bridges = LiquidBridges(spec.params.liquid, delta0, self.n)
         d_mean = 2 * float(self.radii[~self.fixed].mean())
-        fixed = self.fixed
         n = self.n
         reach = self.bridges.d_rupt_max() if self.bridges.V_b0 is not None else 0.0
         self.verlet = CellList(self.radii, reach, spec.params.numerics.skin_rel * d_mean,
                                spec.period_y,
-                               pair_filter=lambda i, j: ~(fixed[i] & fixed[np.minimum(j, n - 1)] & (j < n)))
+                               pair_filter=moving_pairs(self.fixed))
         self.tot = np.zeros((n + len(self.walls), 3))
         self.wall_force = self.tot[n:]
         # the bodies given a force and those forces (mobile spheres only: YADE moves no fixed body)
