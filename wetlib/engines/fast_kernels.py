@@ -271,6 +271,18 @@ def _bridge(k, delta, vn, Ri, Rj, wall, alive, Vb, Rb, lam, d_rupt, formed, rupt
 
 # ---------------------------------------------------------------------------------- step
 @njit(cache=True, inline="always", error_model="numpy")
+def _slip_velocity(vi0, vi1, vi2, wi0, wi1, wi2, vj0, vj1, vj2, wj0, wj1, wj2, ci0, ci1, ci2,
+                   cj0, cj1, cj2, n0, n1, n2):
+    """Tangential relative velocity at the contact point (c_i, c_j: the contact point from
+    each centre): v_j + w_j x c_j - v_i - w_i x c_i, less its part along n."""
+    v0 = (vj0 + (wj1 * cj2 - wj2 * cj1)) - vi0 - (wi1 * ci2 - wi2 * ci1)
+    v1 = (vj1 + (wj2 * cj0 - wj0 * cj2)) - vi1 - (wi2 * ci0 - wi0 * ci2)
+    v2 = (vj2 + (wj0 * cj1 - wj1 * cj0)) - vi2 - (wi0 * ci1 - wi1 * ci0)
+    vv = v0 * n0 + v1 * n1 + v2 * n2
+    return v0 - vv * n0, v1 - vv * n1, v2 - vv * n2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, Vb, Rb,
           lam, d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, prm, flg, n):
     """Forces of pair k (on j; i gets the opposite), written into pair arrays only.
@@ -320,18 +332,14 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
         else:
             cj0, cj1, cj2 = ci0 - b0, ci1 - b1, ci2 - b2
         wi0, wi1, wi2 = angvel[i, 0], angvel[i, 1], angvel[i, 2]
-        v0 = (vj0 + (wj1 * cj2 - wj2 * cj1)) - vel[i, 0] - (wi1 * ci2 - wi2 * ci1)
-        v1 = (vj1 + (wj2 * cj0 - wj0 * cj2)) - vel[i, 1] - (wi2 * ci0 - wi0 * ci2)
-        v2 = (vj2 + (wj0 * cj1 - wj1 * cj0)) - vel[i, 2] - (wi0 * ci1 - wi1 * ci0)
-        vv = v0 * n0 + v1 * n1 + v2 * n2
-        v0, v1, v2 = v0 - vv * n0, v1 - vv * n1, v2 - vv * n2
+        v0, v1, v2 = _slip_velocity(vel[i, 0], vel[i, 1], vel[i, 2], wi0, wi1, wi2, vj0, vj1, vj2,
+                                    wj0, wj1, wj2, ci0, ci1, ci2, cj0, cj1, cj2, n0, n1, n2)
         spin = 0.5 * dt * (n0 * (wi0 + wj0) + n1 * (wi1 + wj1) + n2 * (wi2 + wj2))
         u0, u1, u2 = rotate_spring(u[k, 0], u[k, 1], u[k, 2], n_prev[k, 0], n_prev[k, 1],
                                    n_prev[k, 2], n0, n1, n2, spin)
         ft0, ft1, ft2, u0, u1, u2 = tangential_force(u0, u1, u2, v0, v1, v2, fn, kt, prm[P_GT],
                                                      prm[P_MU], dt, flg[F_ELASTIC] != 0)
         u[k, 0], u[k, 1], u[k, 2] = u0, u1, u2
-        n_prev[k, 0], n_prev[k, 1], n_prev[k, 2] = n0, n1, n2
         # torques: c_i x (-f_t) on i, c_j x f_t on j
         ti[k, 0] = ci1 * -ft2 - ci2 * -ft1
         ti[k, 1] = ci2 * -ft0 - ci0 * -ft2
@@ -341,10 +349,8 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
         tj[k, 2] = cj0 * ft1 - cj1 * ft0
         if flg[F_ENERGY]:
             esc[k, 0] = fn - kn * -delta     # the dashpot's part
-            esc[k, 1], esc[k, 2], esc[k, 3] = v0, v1, v2
-            esc[k, 4], esc[k, 5], esc[k, 6] = ci0, ci1, ci2
-            esc[k, 7], esc[k, 8], esc[k, 9] = cj0, cj1, cj2
-            esc[k, 10] = 0.5 * kt * (u0 * u0 + u1 * u1 + u2 * u2)
+            esc[k, 1] = a                    # the contact points: c_i = a n, c_j = c_i - b
+            esc[k, 2], esc[k, 3], esc[k, 4] = b0, b1, b2
     else:
         if cflag[k]:     # the spring of a contact that just opened (u is zero otherwise)
             u[k, 0] = u[k, 1] = u[k, 2] = 0.0
@@ -355,6 +361,10 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
                          ruptured, prm, flg)
         F = fn + fc + fv
     active = 2 if contact else (1 if flg[F_WET] and alive[k] else 0)
+    if active == 2 or (active and flg[F_ENERGY]):
+        # the normal of the last step with a force: the spring's rotation reads it, and so
+        # does the energy budget (which needs it for the bridges too)
+        n_prev[k, 0], n_prev[k, 1], n_prev[k, 2] = n0, n1, n2
     if active:
         fj[k, 0] = F * n0 + ft0
         fj[k, 1] = F * n1 + ft1
@@ -364,9 +374,8 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
     if flg[F_ENERGY] and active:       # a pair without force does no work
         if active == 1:
             esc[k, 0] = 0.0                # no dashpot without contact
-        esc[k, 11], esc[k, 12], esc[k, 13] = ft0, ft1, ft2
-        esc[k, 14], esc[k, 15], esc[k, 16] = n0, n1, n2
-        esc[k, 17], esc[k, 18], esc[k, 19] = fc, fv, vn
+        esc[k, 5], esc[k, 6], esc[k, 7] = ft0, ft1, ft2
+        esc[k, 8], esc[k, 9] = fc, fv
     if rec.shape[0] > 0:
         rec[k, 0], rec[k, 1], rec[k, 2], rec[k, 3] = delta, n0, n1, n2
         rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7] = b0, b1, b2, vn
@@ -376,40 +385,71 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, dt, n, out):
+def _energy_terms(k, I, J, vel, angvel, vel0, angvel0, wvel, fj, esc, u, n_prev, kt, dt, n, out):
     """Work and dissipation of pair k over the step (reference._account), from the mean of
-    the relative velocities before and after the velocity update."""
+    the relative velocities before (vel0, angvel0) and after (vel, angvel) the velocity update.
+    What the pair pass knew is recomputed from what it kept: the normal (n_prev), the contact
+    points (esc), the spring (u); each in the pair pass's own arithmetic, so the same bits."""
     i, j = I[k], J[k]
     wall = j >= n
     if wall:
         w = j - n
         vj0, vj1, vj2 = wvel[w, 0], wvel[w, 1], wvel[w, 2]
         wj0 = wj1 = wj2 = 0.0
+        bj0, bj1, bj2 = vj0, vj1, vj2
+        aj0 = aj1 = aj2 = 0.0
     else:
         vj0, vj1, vj2 = vel[j, 0], vel[j, 1], vel[j, 2]
         wj0, wj1, wj2 = angvel[j, 0], angvel[j, 1], angvel[j, 2]
-    n0, n1, n2 = esc[k, 14], esc[k, 15], esc[k, 16]
+        bj0, bj1, bj2 = vel0[j, 0], vel0[j, 1], vel0[j, 2]
+        aj0, aj1, aj2 = angvel0[j, 0], angvel0[j, 1], angvel0[j, 2]
+    n0, n1, n2 = n_prev[k, 0], n_prev[k, 1], n_prev[k, 2]
+    vn_old = (bj0 - vel0[i, 0]) * n0 + (bj1 - vel0[i, 1]) * n1 + (bj2 - vel0[i, 2]) * n2
     vn_new = (vj0 - vel[i, 0]) * n0 + (vj1 - vel[i, 1]) * n1 + (vj2 - vel[i, 2]) * n2
-    vn = 0.5 * (esc[k, 19] + vn_new)
+    vn = 0.5 * (vn_old + vn_new)
     out[A_DN] = -dt * esc[k, 0] * vn
-    out[A_WC] = dt * esc[k, 17] * vn
-    out[A_DL] = -dt * esc[k, 18] * vn
+    out[A_WC] = dt * esc[k, 8] * vn
+    out[A_DL] = -dt * esc[k, 9] * vn
     out[A_DT] = 0.0
-    f0, f1, f2 = esc[k, 11], esc[k, 12], esc[k, 13]
+    f0, f1, f2 = esc[k, 5], esc[k, 6], esc[k, 7]
     if f0 != 0.0 or f1 != 0.0 or f2 != 0.0:
-        ci0, ci1, ci2 = esc[k, 4], esc[k, 5], esc[k, 6]
-        cj0, cj1, cj2 = esc[k, 7], esc[k, 8], esc[k, 9]
+        a = esc[k, 1]
+        ci0, ci1, ci2 = a * n0, a * n1, a * n2
+        if wall:
+            cj0 = cj1 = cj2 = 0.0
+        else:
+            cj0, cj1, cj2 = ci0 - esc[k, 2], ci1 - esc[k, 3], ci2 - esc[k, 4]
+        s0, s1, s2 = _slip_velocity(vel0[i, 0], vel0[i, 1], vel0[i, 2], angvel0[i, 0],
+                                    angvel0[i, 1], angvel0[i, 2], bj0, bj1, bj2, aj0, aj1, aj2,
+                                    ci0, ci1, ci2, cj0, cj1, cj2, n0, n1, n2)
         wi0, wi1, wi2 = angvel[i, 0], angvel[i, 1], angvel[i, 2]
+        # (after the update, in the association the budget has always used)
         v0 = (vj0 - vel[i, 0]) + (wj1 * cj2 - wj2 * cj1) - (wi1 * ci2 - wi2 * ci1)
         v1 = (vj1 - vel[i, 1]) + (wj2 * cj0 - wj0 * cj2) - (wi2 * ci0 - wi0 * ci2)
         v2 = (vj2 - vel[i, 2]) + (wj0 * cj1 - wj1 * cj0) - (wi0 * ci1 - wi1 * ci0)
         vv = v0 * n0 + v1 * n1 + v2 * n2
         v0, v1, v2 = v0 - vv * n0, v1 - vv * n1, v2 - vv * n2
-        out[A_DT] = -dt * (f0 * 0.5 * (esc[k, 1] + v0) + f1 * 0.5 * (esc[k, 2] + v1)
-                           + f2 * 0.5 * (esc[k, 3] + v2))
+        out[A_DT] = -dt * (f0 * 0.5 * (s0 + v0) + f1 * 0.5 * (s1 + v1) + f2 * 0.5 * (s2 + v2))
     out[A_WW] = 0.0
     if wall:
         out[A_WW] = -dt * (fj[k, 0] * vj0 + fj[k, 1] * vj1 + fj[k, 2] * vj2)
+    out[A_ET] = 0.5 * kt * (u[k, 0] * u[k, 0] + u[k, 1] * u[k, 1] + u[k, 2] * u[k, 2])
+
+
+@njit(cache=True, error_model="numpy")
+def _accumulate(flag, eterm, acc):
+    """Add one step's pair terms to the budget: serial, in pair order, so that the sums are the
+    same on any thread count. The tangential spring energy E_t is a state; its change is taken
+    out of the tangential work, which leaves D_tangential."""
+    E_t = 0.0
+    for k in range(flag.shape[0]):
+        if flag[k]:
+            for a in range(5):
+                acc[a] += eterm[k, a]
+            if flag[k] == 2:
+                E_t += eterm[k, 5]
+    acc[A_DT] -= E_t - acc[A_ET]
+    acc[A_ET] = E_t
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -427,6 +467,10 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
     dt = prm[P_DT]
     done = 0
     disp2 = np.zeros(n)
+    eflag = np.zeros(npair, dtype=np.int64)     # the pair flags of the step whose budget is added
+    # the velocities before the last update (the budget's "before"; per grain, not per pair)
+    vel0 = np.empty((n if flg[F_ENERGY] else 0, 3))
+    angvel0 = np.empty_like(vel0)
     for step in range(n_steps):
         # rebuild check: max particle displacement + max wall displacement > skin / 2
         m2 = 0.0
@@ -435,10 +479,20 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
         if math.sqrt(m2) + _wall_shift(wpts, ref_wpts) > prm[P_HALF_SKIN]:
             break
         record = rec if step == n_steps - 1 else rec[:0]
+        # the budget of the step before, fused into this pair pass: its velocities are final
+        # now and its pair forces not yet overwritten (one pass over the pairs, not two)
+        fused = flg[F_ENERGY] != 0 and step > 0
         for k in prange(npair):
+            if fused:
+                eflag[k] = cflag[k]
+                if cflag[k]:
+                    _energy_terms(k, I, J, vel, angvel, vel0, angvel0, wvel, fj, esc, u,
+                                  n_prev, prm[P_KT], dt, n, eterm[k])
             cflag[k] = _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev,
                              alive, Vb, Rb, lam, d_rupt, formed, ruptured, fj, ti, tj, cflag,
                              record, esc, prm, flg, n)
+        if fused:
+            _accumulate(eflag, eterm, acc)
         for w in range(nw):
             wall_force[w, 0] = wall_force[w, 1] = wall_force[w, 2] = 0.0
         for q in range(wall_pairs.shape[0]):
@@ -471,6 +525,9 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
                         t0 += tj[k, 0]
                         t1 += tj[k, 1]
                         t2 += tj[k, 2]
+            if flg[F_ENERGY]:
+                vel0[p, 0], vel0[p, 1], vel0[p, 2] = vel[p, 0], vel[p, 1], vel[p, 2]
+                angvel0[p, 0], angvel0[p, 1], angvel0[p, 2] = angvel[p, 0], angvel[p, 1], angvel[p, 2]
             if flg[F_HAS_EXT]:
                 f0 += ext[p, 0]
                 f1 += ext[p, 1]
@@ -489,24 +546,17 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
             e1 = pos[p, 1] - ref_pos[p, 1]
             e2 = pos[p, 2] - ref_pos[p, 2]
             disp2[p] = e0 * e0 + e1 * e1 + e2 * e2
-        if flg[F_ENERGY]:
-            for k in prange(npair):
-                if cflag[k]:
-                    _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, dt, n, eterm[k])
-            E_t = 0.0
-            for k in range(npair):       # serial, in pair order: the same sum on any thread count
-                if cflag[k]:
-                    for a in range(5):
-                        acc[a] += eterm[k, a]
-                    if cflag[k] == 2:
-                        E_t += esc[k, 10]
-            acc[A_DT] -= E_t - acc[A_ET]
-            acc[A_ET] = E_t
         for w in range(nw):
             wpts[w, 0] += wvel[w, 0] * dt
             wpts[w, 1] += wvel[w, 1] * dt
             wpts[w, 2] += wvel[w, 2] * dt
         done += 1
+    if flg[F_ENERGY] and done > 0:      # the last step's budget: no pair pass follows it here
+        for k in prange(npair):
+            if cflag[k]:
+                _energy_terms(k, I, J, vel, angvel, vel0, angvel0, wvel, fj, esc, u, n_prev,
+                              prm[P_KT], dt, n, eterm[k])
+        _accumulate(cflag, eterm, acc)
     return done
 
 
