@@ -11,13 +11,14 @@ QFLAG   := $(if $(filter 1,$(QUICK)),--quick,)
 SDIR    := results/$(if $(filter 1,$(QUICK)),studies_quick,studies)
 STUDIES := compression impact collapse strength
 
-.PHONY: setup test demo notebooks bench workprecision stability clean help $(addprefix study-,$(STUDIES)) studies study-status threshold
+.PHONY: setup test demo notebooks bench bench-ab workprecision stability clean help $(addprefix study-,$(STUDIES)) studies study-status threshold
 
 help:
 	@echo "make demo   - set up, then run one small scene of each kind and draw its pictures"
 	@echo "make test   - set up, then run the test suite (smoke sizes, < 15 min)"
 	@echo "make notebooks - run the results-comparison notebooks headless into results/notebooks/"
 	@echo "make bench  - throughput of every engine and its outside peers, written to results/bench/"
+	@echo "make bench-ab REV=rev - the fast engine at rev against the working tree, side by side (results/bench/ab.csv)"
 	@echo "make -j2 workprecision / make stability - error against run time; stiff and extreme cases"
 	@echo "make setup  - install YADE and the Python packages from Debian (idempotent)"
 	@echo "make -j2 study-compression|study-impact|study-collapse|study-strength [QUICK=1] [BACKEND=fast|yade|reference] [THREADS=n]"
@@ -64,6 +65,11 @@ bench: setup
 	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $$missing || echo "make bench: could not install$$missing: its rows are skipped"; fi; \
 	fi
 	$(PY) -m wetlib bench --out results/bench
+
+# one change measured: the two versions take turns in one run (see wetlib/drivers/bench_ab.py)
+REV ?= HEAD
+bench-ab: setup
+	$(PY) -m wetlib.drivers.bench_ab $(REV)
 
 # One target a scene (make -j2 runs two side by side: measured to scale at efficiency 0.95),
 # re-run when the sweep's code changes; the summary and figures are redrawn after them.

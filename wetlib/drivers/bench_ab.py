@@ -1,0 +1,112 @@
+"""`make bench-ab REV=...`: one engine change measured side by side, before against after.
+
+On this noisy two-core machine, runs minutes apart differ by 30 % (the hypervisor's other
+guests), more than most single changes win. So the two versions run at once, in two worker
+processes (the tree at REV, unpacked by `git archive`, and the working tree), and take turns:
+one timed round of each, repeated; the table keeps the median of each and their ratio.
+
+The workers use only the API every revision has (bench.bench_spec, runner.make_backend,
+be.advance), so any REV back to the fast engine's first version can be compared.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import os
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+
+from .bench import PY, ROOT, timed_steps
+
+# a worker: builds the case once, then answers each line on stdin with one timed round's seconds
+WORKER = r"""
+import sys, time
+sys.path.insert(0, sys.argv[1])
+from wetlib.drivers.bench import bench_spec
+from wetlib.run.runner import make_backend
+n, budget, steps, threads = int(sys.argv[2]), sys.argv[3] == "1", int(sys.argv[4]), int(sys.argv[5])
+from wetlib.engines.fast import set_threads
+set_threads(threads)
+be = make_backend(bench_spec(n, True, 1, "scene" if n == 1000 else "tiled"), "fast")
+be.engine.track_energy = budget
+be.advance(max(10, steps // 10))
+print("ready", flush=True)
+for line in sys.stdin:
+    t0 = time.perf_counter()
+    be.advance(steps)
+    print(time.perf_counter() - t0, flush=True)
+"""
+
+
+def _unpack(rev, into):
+    """The tree's wetlib at rev, as `git archive` gives it."""
+    tar = subprocess.run(["git", "archive", rev, "wetlib"], cwd=ROOT, capture_output=True,
+                         check=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(tar)) as t:
+        t.extractall(into)
+
+
+def compare(rev, tree, n=1000, budget=True, rounds=9, threads=1):
+    """Median seconds per round of rev (unpacked in tree) and of the working tree, taking
+    turns."""
+    steps = timed_steps(n)
+    procs = {}
+    for name, root in (("before", tree), ("after", ROOT)):
+        procs[name] = subprocess.Popen(
+            [PY, "-c", WORKER, root, str(n), "1" if budget else "0", str(steps), str(threads)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    for p in procs.values():          # both built (and compiled) before any timing
+        while p.stdout.readline().strip() != "ready":
+            if p.poll() is not None:
+                raise RuntimeError("bench-ab: a worker failed (see its error above)")
+    times = {name: [] for name in procs}
+    for _ in range(rounds):
+        for name, p in procs.items():
+            p.stdin.write("go\n")
+            p.stdin.flush()
+            times[name].append(float(p.stdout.readline()))
+    for p in procs.values():
+        p.stdin.close()
+        p.wait()
+    ns = {k: statistics.median(v) / (n * steps) * 1e9 for k, v in times.items()}
+    from ..run.runner import git_commit
+    short = subprocess.run(["git", "rev-parse", "--short", rev], cwd=ROOT, capture_output=True,
+                           text=True).stdout.strip()
+    return {"before": short or rev, "after": git_commit(), "n_particles": n, "energy_budget": budget, "threads": threads,
+            "n_steps": steps, "rounds": rounds, "ns_before": round(ns["before"], 1),
+            "ns_after": round(ns["after"], 1), "speedup": round(ns["before"] / ns["after"], 3),
+            # other work on the machine slows both sides alike, but says why rates differ
+            "load_avg_1min": round(os.getloadavg()[0], 2)}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("rev", help="the git revision to compare the working tree against")
+    ap.add_argument("--n", type=int, nargs="+", default=[1000, 100000], help="grains (1000: the "
+                    "compression aggregate; more: copies of it, as the bench's scaling rows)")
+    ap.add_argument("--rounds", type=int, default=9)
+    ap.add_argument("--out", default=os.path.join(ROOT, "results", "bench", "ab.csv"))
+    args = ap.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory() as tree:     # unpacked once: its kernels compile once
+        _unpack(args.rev, tree)
+        for n in args.n:
+            for budget in (True, False):
+                rows.append(compare(args.rev, tree, n, budget, args.rounds))
+                print(rows[-1], flush=True)
+    tmp = args.out + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
