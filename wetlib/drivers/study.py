@@ -284,7 +284,8 @@ def _table(base, name, runs, extra=None):
             "final_E_k_over_Ep0", "final_n_off_bed", "final_n_fragments", "wall_s"]
     rows = []
     for rid, r in runs.items():
-        rec = {"id": rid, "backend": r["meta"]["backend"], **r["row"]["liquid"],
+        rec = {"id": rid, "backend": r["meta"]["backend"], "model_version": _row_version(r),
+               **r["row"]["liquid"],
                **r["row"]["scene_kwargs"]}
         rec.update({k: r["summary"].get(k) for k in keys if k in r["summary"]})
         rec.update((extra or {}).get(rid, {}))
@@ -340,7 +341,7 @@ def _seed_bands(base, fname, runs, ids, col, ylabel, title):
         y = np.full((len(group), len(t)), np.nan)
         for i, c in enumerate(curves):
             y[i, :len(c)] = c
-        lab = _liquid_label(runs[rid]["row"]["liquid"])
+        lab = f"{_liquid_label(runs[rid]['row']['liquid'])} ({_engine_label(runs[rid])})"
         mean = np.nanmean(y, axis=0)
         ax.plot(t, mean, color=f"C{k}", lw=1.2,
                 label=f"{lab}: mean of {len(group)} packings" if len(group) > 1 else f"{lab}: one packing")
@@ -348,10 +349,22 @@ def _seed_bands(base, fname, runs, ids, col, ylabel, title):
             ax.fill_between(t, np.nanmin(y, axis=0), np.nanmax(y, axis=0), color=f"C{k}", alpha=0.25, lw=0)
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel)
-    ax.set_title(title + f" ({runs[ids[0]]['meta']['backend']})\nbands: lowest to highest packing",
-                 fontsize=9)
+    ax.set_title(title + "\nbands: lowest to highest packing", fontsize=9)
     ax.legend(fontsize=7)
     _save(fig, os.path.join(base, fname))
+
+
+def _row_version(run):
+    """The model version a finished row ran at (its stamp)."""
+    return (run["summary"].get("row_stamp") or {}).get("model_version")
+
+
+def _engine_label(run):
+    """The engine a row ran on, and its model version where that is not the current one (a
+    stale row that a figure still draws until it is re-run)."""
+    from .. import MODEL_VERSION
+    v = _row_version(run)
+    return run["meta"]["backend"] + ("" if v == MODEL_VERSION else f", version {v}, stale")
 
 
 def _liquid_label(liquid):
