@@ -23,6 +23,7 @@ from ..scenes import measures
 from ..physics.forces import CapillaryLaw
 from . import rundir
 from ..errors import BlowUp
+from .progress import Progress
 from .rundir import write_json
 from ..scenes import SceneSpec
 
@@ -75,24 +76,6 @@ def derived_quantities(spec: SceneSpec, be):
         out["d_rupt"] = float(d_rupt)
         out["lambda_equal_mean_pair"] = float(lam)
     return out
-
-
-class Progress:
-    """Steps, simulated time, rate and time left on stderr, every few seconds."""
-
-    def __init__(self, total_steps, label, every_s=5.0, stream=sys.stderr):
-        self.total, self.label, self.every, self.stream = total_steps, label, every_s, stream
-        self.t0 = self.last = time.perf_counter()
-
-    def update(self, step, sim_time, force=False):
-        now = time.perf_counter()
-        if not force and now - self.last < self.every:
-            return
-        self.last = now
-        rate = step / max(now - self.t0, 1e-9)
-        left = (self.total - step) / rate if rate > 0 else math.inf
-        print(f"[{self.label}] step {step}/{self.total}  t = {sim_time:.4e} s  "
-              f"{rate:.0f} steps/s  ~{left:.0f} s left", file=self.stream, flush=True)
 
 
 def row_measures(spec: SceneSpec, be, volume_fixed=None):

@@ -25,6 +25,7 @@ from .measures import hull_volume
 from ..engines.neighbours import Walls
 from ..physics.params import Liquid, Material, Numerics, ParameterError, Params
 from ..engines.reference import ReferenceEngine
+from ..run.progress import Progress
 from ..run.rundir import check_terminated
 from ..physics.timestep import critical_timesteps, sphere_mass
 
@@ -71,8 +72,9 @@ def _prep_params(radii, has_walls, gamma_n):
     return Params(mat, liq, Numerics(dt=0.5 * rep.critical, skin_rel=0.3))
 
 
-def _relax(engine, drag_time, max_steps, tol_speed):
-    """Run with a velocity drag until the fastest grain is slower than tol_speed."""
+def _relax(engine, drag_time, max_steps, tol_speed, label="packing"):
+    """Run with a velocity drag until the fastest grain is slower than tol_speed (its progress
+    on stderr: a 3000-grain column settles for up to half an hour)."""
     m = engine.mass[:, None]
     prior = engine.body_force
     def drag(e):
@@ -80,13 +82,17 @@ def _relax(engine, drag_time, max_steps, tol_speed):
         return f + (prior(e) if prior is not None else 0.0)
     engine.body_force = drag
     done = 0
+    prog = Progress(max_steps, label)
     while done < max_steps:
         check_terminated()              # SIGTERM stops a long build here (its file is not begun)
         engine.check_finite()
         engine.run(500)
         done += 500
-        if np.max(np.linalg.norm(engine.vel, axis=1)) < tol_speed:
+        v_max = np.max(np.linalg.norm(engine.vel, axis=1))
+        if v_max < tol_speed:
             break
+        prog.update(done, engine.time, note=f" (at most; ends when the fastest grain, now "
+                    f"{v_max:.1e} m/s, is below {tol_speed:.0e})" if tol_speed > 0 else "")
     engine.body_force = prior
     return done
 
@@ -210,13 +216,14 @@ def _build_aggregate(spec: AggregateSpec):
         return -mass * g0[0] * x / np.maximum(r, 1e-12)
     e.body_force = central
     t_fall = math.sqrt(2 * R0 / g0[0])
-    _relax(e, drag_time=0.5 * t_fall, max_steps=int(6 * t_fall / e.dt), tol_speed=5e-3)
+    _relax(e, drag_time=0.5 * t_fall, max_steps=int(6 * t_fall / e.dt), tol_speed=5e-3,
+           label="aggregate: packing")
     # hold at 20 m/s2: every grain stays pressed into the network (overlaps ~1e-9 m), so that
     # wetting bonds them all (a free packing relaxes to gaps of ~1e-9 m and no contacts; a
     # 1 m/s2 hold left a few grains of a 100-grain aggregate unbonded). The prestress this
     # leaves (~ rho g0 R0 ~ 150 Pa) is removed by `relaxed` before any scene starts.
     g0[0] = 20.0
-    _relax(e, drag_time=2e-4, max_steps=20000, tol_speed=2e-4)
+    _relax(e, drag_time=2e-4, max_steps=20000, tol_speed=2e-4, label="aggregate: packing")
     pos = e.pos - e.pos.mean(axis=0)
     g = e.geometry()
     n_contacts = int(np.sum(g.delta < 0))
@@ -281,9 +288,10 @@ def _build_column(spec: ColumnSpec):
     g_dep = 100 * 9.81
     e.set_gravity((0, 0, -g_dep))
     t_fall = math.sqrt(2 * H_loose / g_dep)
-    _relax(e, drag_time=0.5 * t_fall, max_steps=int(6 * t_fall / e.dt), tol_speed=5e-3)
+    _relax(e, drag_time=0.5 * t_fall, max_steps=int(6 * t_fall / e.dt), tol_speed=5e-3,
+           label="column: dry deposit")
     e.set_gravity((0, 0, -9.81))
-    _relax(e, drag_time=1e-3, max_steps=10000, tol_speed=2e-4)
+    _relax(e, drag_time=1e-3, max_steps=10000, tol_speed=2e-4, label="column: dry deposit")
     pos = e.pos[:spec.n].copy()
     pos[:, 1] = np.mod(pos[:, 1], spec.width_y)
     H0 = float(np.max(pos[:, 2] + radii))
@@ -332,7 +340,8 @@ def _build_relaxed(pk, params):
         e.wet()
     # a fixed 3.2 ms: 16 drag times. A speed criterion would stop too early here, since the
     # drag itself keeps a creeping compaction slow
-    _relax(e, drag_time=2e-4, max_steps=int(round(3.2e-3 / e.dt)), tol_speed=0.0)
+    _relax(e, drag_time=2e-4, max_steps=int(round(3.2e-3 / e.dt)), tol_speed=0.0,
+           label="aggregate: wet relaxation")
     pos = e.pos - e.pos.mean(axis=0)
     g = e.geometry()
     out = dict(pk)
@@ -391,7 +400,8 @@ def _build_wet_settled(pk, p: Params):
         out[f"prepared_bridges_wetted_{stage + 1}"] = np.array(e.bridges.n_alive)
         # a drag time of 1 ms, about half the time a capillary force takes to move a grain by
         # its gap; at most 0.1 s of settling a stage
-        steps += _relax(e, drag_time=1e-3, max_steps=int(0.1 / e.dt), tol_speed=2e-4)
+        steps += _relax(e, drag_time=1e-3, max_steps=int(0.1 / e.dt), tol_speed=2e-4,
+                        label=f"column: wet settling {stage + 1}/{SETTLE_STAGES}")
         allpos = e.pos.copy()
     g = e.geometry()
     touch = g.delta <= 0
