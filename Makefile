@@ -19,6 +19,7 @@ help:
 	@echo "make notebooks - run the results-comparison notebooks headless into results/notebooks/"
 	@echo "make bench  - throughput of every engine and its outside peers, written to results/bench/"
 	@echo "make bench-ab REV=rev - the fast engine at rev against the working tree, side by side (results/bench/ab.csv)"
+	@echo "make bench-ab FASTMATH=1 - the same, the working tree compiled with fast-math against itself (ab_fastmath.csv)"
 	@echo "make -j2 workprecision / make stability - error against run time; stiff and extreme cases"
 	@echo "make setup  - install YADE and the Python packages from Debian (idempotent)"
 	@echo "make -j2 study-compression|study-impact|study-collapse|study-strength [QUICK=1] [BACKEND=fast|yade|reference] [THREADS=n]"
@@ -69,7 +70,7 @@ bench: setup
 # one change measured: the two versions take turns in one run (see wetlib/drivers/bench_ab.py)
 REV ?= HEAD
 bench-ab: setup
-	$(PY) -m wetlib.drivers.bench_ab $(REV)
+	$(PY) -m wetlib.drivers.bench_ab $(if $(filter 1,$(FASTMATH)),--fastmath,$(REV))
 
 # One target a scene (make -j2 runs two side by side: measured to scale at efficiency 0.95),
 # re-run when the sweep's code changes; the summary and figures are redrawn after them.

@@ -324,6 +324,11 @@ RATIOS = {
     "fast_wet_over_liggghts_wet": (("aggregate_wet", "fast"), ("peer_liggghts_wet", "liggghts"), 1),
     "fast_wet_over_yade_native_wet": (("aggregate_wet", "fast"),
                                       ("aggregate_wet_native", "yade-ViscElCapMat"), 1),
+    # like for like: neither peer computes an energy budget, so neither does the fast row here
+    "fast_wet_no_budget_over_liggghts_wet": (("aggregate_wet_no_budget", "fast"),
+                                             ("peer_liggghts_wet", "liggghts"), 1),
+    "fast_wet_no_budget_over_yade_native_wet": (("aggregate_wet_no_budget", "fast"),
+                                                ("aggregate_wet_native", "yade-ViscElCapMat"), 1),
     # our law inside YADE against YADE's own wet law (targets: 2/3 at k = 1, 1.3 at k = 10)
     "yade_wet_k1_over_native": (("aggregate_wet_k1", "yade"),
                                 ("aggregate_wet_native", "yade-ViscElCapMat"), 1),

@@ -14,6 +14,7 @@ import argparse
 import csv
 import io
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -48,6 +49,25 @@ def _unpack(rev, into):
                          check=True).stdout
     with tarfile.open(fileobj=io.BytesIO(tar)) as t:
         t.extractall(into)
+
+
+# LLVM's fast-math freedoms (reciprocals, reassociation, contraction to FMA, approximate
+# functions), NaN and inf kept: what any reordering of the law's arithmetic could win at most
+FASTMATH = '{"arcp", "contract", "afn", "reassoc", "nsz"}'
+
+
+def _fastmath(into):
+    """The working tree's wetlib in `into`, its kernels compiled with fast-math."""
+    shutil.copytree(os.path.join(ROOT, "wetlib"), os.path.join(into, "wetlib"),
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    path = os.path.join(into, "wetlib", "engines", "fast_kernels.py")
+    with open(path) as f:
+        src = f.read()
+    flagged = src.replace('error_model="numpy")', f'error_model="numpy", fastmath={FASTMATH})')
+    if flagged == src:
+        raise RuntimeError("bench-ab --fastmath: no kernel decorator found to flag")
+    with open(path, "w") as f:
+        f.write(flagged)
 
 
 def compare(rev, tree, n=1000, budget=True, rounds=9, threads=1):
@@ -85,18 +105,29 @@ def compare(rev, tree, n=1000, budget=True, rounds=9, threads=1):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("rev", help="the git revision to compare the working tree against")
+    ap.add_argument("rev", nargs="?", help="the git revision to compare the working tree against")
+    ap.add_argument("--fastmath", action="store_true", help="instead of a revision: the working "
+                    "tree compiled with fast-math (its bits differ) as 'before', to bound what a "
+                    "reordered arithmetic could win")
     ap.add_argument("--n", type=int, nargs="+", default=[1000, 100000], help="grains (1000: the "
                     "compression aggregate; more: copies of it, as the bench's scaling rows)")
     ap.add_argument("--rounds", type=int, default=9)
     ap.add_argument("--out", default=os.path.join(ROOT, "results", "bench", "ab.csv"))
     args = ap.parse_args(argv)
+    if (args.rev is None) == (not args.fastmath):
+        ap.error("give either a revision (REV=...) or --fastmath, one of the two")
     rows = []
     with tempfile.TemporaryDirectory() as tree:     # unpacked once: its kernels compile once
-        _unpack(args.rev, tree)
+        if args.fastmath:
+            _fastmath(tree)
+            args.out = args.out.replace("ab.csv", "ab_fastmath.csv")
+        else:
+            _unpack(args.rev, tree)
         for n in args.n:
             for budget in (True, False):
-                rows.append(compare(args.rev, tree, n, budget, args.rounds))
+                rows.append(compare(args.rev or "fastmath", tree, n, budget, args.rounds))
+                if args.fastmath:
+                    rows[-1]["before"] = "working tree, fast-math"
                 print(rows[-1], flush=True)
     tmp = args.out + ".tmp"
     with open(tmp, "w", newline="") as f:
