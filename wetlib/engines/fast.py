@@ -108,7 +108,7 @@ class FastEngine(ReferenceEngine):
         # 2 where the pair was a contact last step: a spring carried over by the remap
         self.cflag = np.where(np.any(self.contacts["u"] != 0, axis=1), 2, 0).astype(np.int64)
         self.rec = np.zeros((npair, 14))
-        self.esc = np.zeros((npair, 10))
+        self.esc = np.zeros((npair, 14))
         self.eterm = np.zeros((npair, 6))
         self.formed = np.zeros(npair, dtype=np.int64)
         self.ruptured = np.zeros(npair, dtype=np.int64)

@@ -340,6 +340,8 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
         ft0, ft1, ft2, u0, u1, u2 = tangential_force(u0, u1, u2, v0, v1, v2, fn, kt, prm[P_GT],
                                                      prm[P_MU], dt, flg[F_ELASTIC] != 0)
         u[k, 0], u[k, 1], u[k, 2] = u0, u1, u2
+        if flg[F_ENERGY]:
+            esc[k, 11], esc[k, 12], esc[k, 13] = v0, v1, v2    # the slip velocity before
         # torques: c_i x (-f_t) on i, c_j x f_t on j
         ti[k, 0] = ci1 * -ft2 - ci2 * -ft1
         ti[k, 1] = ci2 * -ft0 - ci0 * -ft2
@@ -376,6 +378,7 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
             esc[k, 0] = 0.0                # no dashpot without contact
         esc[k, 5], esc[k, 6], esc[k, 7] = ft0, ft1, ft2
         esc[k, 8], esc[k, 9] = fc, fv
+        esc[k, 10] = vn                    # the normal relative velocity before the update
     if rec.shape[0] > 0:
         rec[k, 0], rec[k, 1], rec[k, 2], rec[k, 3] = delta, n0, n1, n2
         rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7] = b0, b1, b2, vn
@@ -385,26 +388,23 @@ def _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev, alive, 
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _energy_terms(k, I, J, vel, angvel, vel0, angvel0, wvel, fj, esc, u, n_prev, kt, dt, n, out):
+def _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, u, n_prev, kt, dt, n, out):
     """Work and dissipation of pair k over the step (reference._account), from the mean of
-    the relative velocities before (vel0, angvel0) and after (vel, angvel) the velocity update.
-    What the pair pass knew is recomputed from what it kept: the normal (n_prev), the contact
-    points (esc), the spring (u); each in the pair pass's own arithmetic, so the same bits."""
+    the relative velocities before the velocity update (kept by the pair pass, which computed
+    them: esc) and after it (vel, angvel). The rest is read back from what the pair pass kept:
+    the normal (n_prev), the contact points (esc), the spring (u); what is recomputed is in the
+    pair pass's own arithmetic, so the same bits as a second pass would give."""
     i, j = I[k], J[k]
     wall = j >= n
     if wall:
         w = j - n
         vj0, vj1, vj2 = wvel[w, 0], wvel[w, 1], wvel[w, 2]
         wj0 = wj1 = wj2 = 0.0
-        bj0, bj1, bj2 = vj0, vj1, vj2
-        aj0 = aj1 = aj2 = 0.0
     else:
         vj0, vj1, vj2 = vel[j, 0], vel[j, 1], vel[j, 2]
         wj0, wj1, wj2 = angvel[j, 0], angvel[j, 1], angvel[j, 2]
-        bj0, bj1, bj2 = vel0[j, 0], vel0[j, 1], vel0[j, 2]
-        aj0, aj1, aj2 = angvel0[j, 0], angvel0[j, 1], angvel0[j, 2]
     n0, n1, n2 = n_prev[k, 0], n_prev[k, 1], n_prev[k, 2]
-    vn_old = (bj0 - vel0[i, 0]) * n0 + (bj1 - vel0[i, 1]) * n1 + (bj2 - vel0[i, 2]) * n2
+    vn_old = esc[k, 10]
     vn_new = (vj0 - vel[i, 0]) * n0 + (vj1 - vel[i, 1]) * n1 + (vj2 - vel[i, 2]) * n2
     vn = 0.5 * (vn_old + vn_new)
     out[A_DN] = -dt * esc[k, 0] * vn
@@ -419,9 +419,7 @@ def _energy_terms(k, I, J, vel, angvel, vel0, angvel0, wvel, fj, esc, u, n_prev,
             cj0 = cj1 = cj2 = 0.0
         else:
             cj0, cj1, cj2 = ci0 - esc[k, 2], ci1 - esc[k, 3], ci2 - esc[k, 4]
-        s0, s1, s2 = _slip_velocity(vel0[i, 0], vel0[i, 1], vel0[i, 2], angvel0[i, 0],
-                                    angvel0[i, 1], angvel0[i, 2], bj0, bj1, bj2, aj0, aj1, aj2,
-                                    ci0, ci1, ci2, cj0, cj1, cj2, n0, n1, n2)
+        s0, s1, s2 = esc[k, 11], esc[k, 12], esc[k, 13]
         wi0, wi1, wi2 = angvel[i, 0], angvel[i, 1], angvel[i, 2]
         # (after the update, in the association the budget has always used)
         v0 = (vj0 - vel[i, 0]) + (wj1 * cj2 - wj2 * cj1) - (wi1 * ci2 - wi2 * ci1)
@@ -468,9 +466,6 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
     done = 0
     disp2 = np.zeros(n)
     eflag = np.zeros(npair, dtype=np.int64)     # the pair flags of the step whose budget is added
-    # the velocities before the last update (the budget's "before"; per grain, not per pair)
-    vel0 = np.empty((n if flg[F_ENERGY] else 0, 3))
-    angvel0 = np.empty_like(vel0)
     for step in range(n_steps):
         # rebuild check: max particle displacement + max wall displacement > skin / 2
         m2 = 0.0
@@ -486,7 +481,7 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
             if fused:
                 eflag[k] = cflag[k]
                 if cflag[k]:
-                    _energy_terms(k, I, J, vel, angvel, vel0, angvel0, wvel, fj, esc, u,
+                    _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, u,
                                   n_prev, prm[P_KT], dt, n, eterm[k])
             cflag[k] = _pair(k, I, J, pos, vel, angvel, radii, wpts, wnrm, wvel, u, n_prev,
                              alive, Vb, Rb, lam, d_rupt, formed, ruptured, fj, ti, tj, cflag,
@@ -525,9 +520,6 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
                         t0 += tj[k, 0]
                         t1 += tj[k, 1]
                         t2 += tj[k, 2]
-            if flg[F_ENERGY]:
-                vel0[p, 0], vel0[p, 1], vel0[p, 2] = vel[p, 0], vel[p, 1], vel[p, 2]
-                angvel0[p, 0], angvel0[p, 1], angvel0[p, 2] = angvel[p, 0], angvel[p, 1], angvel[p, 2]
             if flg[F_HAS_EXT]:
                 f0 += ext[p, 0]
                 f1 += ext[p, 1]
@@ -554,7 +546,7 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
     if flg[F_ENERGY] and done > 0:      # the last step's budget: no pair pass follows it here
         for k in prange(npair):
             if cflag[k]:
-                _energy_terms(k, I, J, vel, angvel, vel0, angvel0, wvel, fj, esc, u, n_prev,
+                _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, u, n_prev,
                               prm[P_KT], dt, n, eterm[k])
         _accumulate(cflag, eterm, acc)
     return done
