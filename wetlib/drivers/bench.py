@@ -82,6 +82,34 @@ def timed_steps(n):
     return max(100, min(1000, 10_000_000 // n))
 
 
+def _memory_mark():
+    """Resident kB now, with the process's peak reset to it (Linux: /proc/self/clear_refs).
+
+    ru_maxrss is a high-water mark: a transient peak before the mark (an import, a packing
+    load) would hide what the engine itself allocates after it."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return _status_kb("VmRSS")
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def _peak_kb():
+    try:
+        return _status_kb("VmHWM")
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def _status_kb(field):
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    raise OSError(f"/proc/self/status has no {field}")
+
+
 def worker(case, profile=None):
     """Run in a fresh process: time the steps of one case; the state's pair counts after."""
     label, backend, wet, k, threads, n, packing_kind, budget = case
@@ -91,7 +119,7 @@ def worker(case, profile=None):
         from ..engines.fast import set_threads
         set_threads(threads)
     steps = timed_steps(n)
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss0 = _memory_mark()
     be = make_backend(spec, backend)
     if backend != "yade":
         be.engine.track_energy = budget
@@ -101,7 +129,7 @@ def worker(case, profile=None):
     t0 = time.perf_counter()
     be.advance(steps)
     wall = time.perf_counter() - t0
-    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss1 = _peak_kb()
     phases = _write_profile(profile, be, k, spec, steps, wall) if profile else None
     fr = be.frame()
     pairs = fr.pairs or {}
