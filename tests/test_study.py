@@ -164,3 +164,13 @@ def test_ensemble_groups_rows_that_differ_by_seed_only(tmp_path):
     assert len(df) == 1 and df.n_packings[0] == 3 and df.rows[0] == "g g_s1 g_s2"
     assert df.peak_sigma_zz_mean[0] == 110.0 and abs(df.peak_sigma_zz_std[0] - 10.0) < 1e-12
     assert (tmp_path / "impact_ensemble.png").exists()
+
+
+def test_no_runout_exponent_from_the_seeds_of_one_aspect_ratio():
+    """Three packings at a = 3 scatter in measured a (2.94-2.97): no slope through them."""
+    from wetlib.drivers.study import exponent_fit
+    one_aim = [(3.0, 2.955, 4.34), (3.0, 2.949, 4.50), (3.0, 2.962, 4.43)]
+    assert exponent_fit(one_aim) is None
+    assert exponent_fit(one_aim[:1] + [(5.0, 4.97, 6.1)]) is None        # two points
+    f = exponent_fit(one_aim + [(5.0, 4.97, 6.1), (8.0, 7.95, 8.4)])
+    assert f is not None and f["n"] == 5 and 0.3 < f["b"] < 1.0

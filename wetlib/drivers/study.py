@@ -703,7 +703,7 @@ def lube_comparison(runs):
     exponent fitted above a = 2.8 (every packing a point); and the points."""
     import numpy as np
     from ..scenes.measures import FRONT_PERCENTILES
-    from .laws import LUBE_2005, fit_power_law, lube_regime, lube_runout
+    from .laws import LUBE_2005, lube_regime, lube_runout
     pts = [_measured(r) for r in _dry_runouts(runs)]
     groups = {}
     for m in pts:
@@ -729,11 +729,22 @@ def lube_comparison(runs):
         table.append(row)
     fits = {}
     for q in FRONT_PERCENTILES:
-        hi = [(m["a"], m[f"runout_{q}"]) for m in pts
-              if m["a"] >= LUBE_2005["high_a_min"] and np.isfinite(m[f"runout_{q}"])]
-        fits[q] = (fit_power_law(*np.array(hi).T)
-                   if len({round(a, 1) for a, _ in hi}) >= 2 and len(hi) >= 3 else None)
+        fits[q] = exponent_fit([(m["aim"], m["a"], m[f"runout_{q}"]) for m in pts
+                                if m["a"] >= LUBE_2005["high_a_min"]
+                                and np.isfinite(m[f"runout_{q}"])])
     return table, fits, pts
+
+
+def exponent_fit(points):
+    """The power law through (aimed a, measured a, runout) points, or None where the points
+    cannot fix a slope: fewer than 3, or all from one aimed aspect ratio (the seeds' measured a
+    scatter by a percent, and a slope through that scatter is noise, not an exponent)."""
+    import numpy as np
+    from .laws import fit_power_law
+    if len(points) < 3 or len({aim for aim, _, _ in points}) < 2:
+        return None
+    _, a, y = np.array(points, dtype=float).T
+    return fit_power_law(a, y)
 
 
 def _fit_label(fit):
