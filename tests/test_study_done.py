@@ -58,18 +58,37 @@ def test_status_names_what_changed(tmp_path, monkeypatch):
 
 
 def test_a_committed_row_re_run_reproduces_its_summary(tmp_path):
-    """The reproducibility claim, checkable: QUICK impact g072_v4 on the studies' engine."""
+    """The reproducibility claim, checkable: QUICK impact g072_v4 on the studies' engine.
+
+    Bit for bit where the floating-point platform is the one that made the row (the CPU's SIMD
+    set picks numpy's and OpenBLAS's kernels, and with them the order of their sums: measured,
+    a Zen 3 machine without AVX-512 built another packing from the same code and seed). On
+    another platform: two runs here agree bit for bit, and they agree with the committed row
+    within the chaotic spread of single runs (5-15 %, the work-precision study)."""
     from wetlib import scenes
     from wetlib.physics.params import Liquid, Numerics, Params
-    from wetlib.run.runner import run_scene
+    from wetlib.run.runner import float_platform, run_scene
     row = study.read_rows("impact", True)["g072_v4"]
-    committed = json.load(open(os.path.join(study.out_dir("impact", True), "g072_v4", "summary.json")))
+    base = os.path.join(study.out_dir("impact", True), "g072_v4")
+    committed = json.load(open(os.path.join(base, "summary.json")))
+    made_on = json.load(open(os.path.join(base, "params.json")))["versions"].get("float_platform")
     be = study.DEFAULT_BACKEND
     assert committed["row_hash"] == study.row_hash(row, be)
     params = Params(liquid=Liquid(**row["liquid"]), numerics=Numerics(**row["numerics"]))
     spec = scenes.SCENES[row["scene"]](params, **row["scene_kwargs"])
     new = run_scene(spec, be, str(tmp_path / "again"), progress=False)
     timing = {"wall_s", "particle_steps_per_s", "row_hash", "row_stamp"}
-    for k, v in committed.items():
+    if made_on == float_platform():
+        for k, v in committed.items():
+            if k not in timing:
+                assert new[k] == v, k
+        return
+    print(f"\nplatform {float_platform()} is not the row's ({made_on}): bitwise check on this "
+          f"machine, chaotic-spread check against the row")
+    spec = scenes.SCENES[row["scene"]](params, **row["scene_kwargs"])
+    twice = run_scene(spec, be, str(tmp_path / "twice"), progress=False)
+    for k, v in new.items():
         if k not in timing:
-            assert new[k] == v, k
+            assert twice[k] == v, k
+    for k in ("peak_sigma_zz", "plateau_sigma_zz"):
+        assert abs(new[k] / committed[k] - 1) < 0.15, k

@@ -41,11 +41,25 @@ def git_commit():
         return "unknown"
 
 
+def float_platform():
+    """What fixes a run's last bits besides our code and the versions: the CPU's SIMD set, by
+    which numpy and OpenBLAS choose their kernels (and so the order of their sums, and their
+    exp and log), and a digest of such results. Runs agree bit for bit only where this agrees."""
+    import hashlib
+    from numpy.core._multiarray_umath import __cpu_features__
+    x = np.random.default_rng(0).random(4099) + 0.5
+    m = x[:64].reshape(8, 8)
+    probe = np.array([x.sum(), x @ x, np.exp(x).sum(), np.log(x).sum(), (m @ m).sum()])
+    return {"simd": " ".join(sorted(k for k, on in __cpu_features__.items() if on)),
+            "digest": hashlib.sha1(probe.tobytes()).hexdigest()[:16]}
+
+
 def versions(backend_name):
     import matplotlib
     import scipy
     v = {"wetlib": __version__, "python": platform.python_version(), "numpy": np.__version__,
-         "scipy": scipy.__version__, "matplotlib": matplotlib.__version__}
+         "scipy": scipy.__version__, "matplotlib": matplotlib.__version__,
+         "float_platform": float_platform()}
     if backend_name == "yade":
         from ..engines.yade_env import yade_version
         v["yade"] = yade_version()
