@@ -145,7 +145,7 @@ def figure():
     ax.set_xlabel("H0 / l_c, l_c = sigma_R / (rho phi g) (-)")
     ax.set_ylabel("final runout (L - L0) / L0 (-)")
     ax.set_title("wet column, a = 2: the cohesive threshold, bisected in gamma_s", fontsize=9)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="center right")    # probes lie top right and bottom left
     first = os.path.join(drawn[0], "collapse_threshold.png")
     _save(fig, first)                   # atomic: temporary name, then rename
     for base in drawn[1:]:              # the same figure beside each size's probes
