@@ -60,9 +60,10 @@ def test_status_names_what_changed(tmp_path, monkeypatch):
 def test_a_committed_row_re_run_reproduces_its_summary(tmp_path):
     """The reproducibility claim, checkable: QUICK impact g072_v4 on the studies' engine.
 
-    Bit for bit where the floating-point platform is the one that made the row (the CPU's SIMD
-    set picks numpy's and OpenBLAS's kernels, and with them the order of their sums: measured,
-    a Zen 3 machine without AVX-512 built another packing from the same code and seed). On
+    Bit for bit where the floating-point platform is the one that made the row (measured: a
+    Zen 3 machine without AVX-512 built another packing from the same code and seed; likely
+    because numpy and OpenBLAS pick their kernels, and so the order of their sums, by the
+    CPU's SIMD set, which the committed rows did not record). On
     another platform: two runs here agree bit for bit, and they agree with the committed row
     within the chaotic spread of single runs (5-15 %, the work-precision study)."""
     from wetlib import scenes
