@@ -23,7 +23,7 @@ help:
 	@echo "make -j2 workprecision / make stability - error against run time; stiff and extreme cases"
 	@echo "make setup  - install YADE and the Python packages from Debian (idempotent)"
 	@echo "make -j2 study-compression|study-impact|study-collapse|study-strength [QUICK=1] [BACKEND=fast|yade|reference] [THREADS=n]"
-	@echo "make threshold [QUICK=1] - the wet column's cohesive threshold (bisection); make -j2 studies - all of them"
+	@echo "make threshold [QUICK=1] [THRESHOLD_SEEDS='0 1 2'] - the wet column's cohesive threshold (bisection, per packing); make -j2 studies - all of them"
 	@echo "make slurm-compression|slurm-impact|slurm-collapse [QUICK=1] [PARTITION=p] [ACCOUNT=a] [DRY_RUN=1] - the same rows on Slurm"
 
 # Idempotent: installs only what dpkg does not already report as installed.
@@ -118,9 +118,13 @@ $(foreach s,$(STUDIES),$(eval $(call STUDY_template,$(s))))
 studies: $(addprefix study-,$(STUDIES))
 	$(MAKE) threshold
 
-# the wet column's cohesive threshold, bisected in gamma_s (resumes: a probe that ran is read back)
+# the wet column's cohesive threshold, bisected in gamma_s on each packing (seed) of
+# THRESHOLD_SEEDS (resumes: a probe that ran is read back)
+THRESHOLD_SEEDS ?= 0 1 2
 threshold: | $(STAMP)
-	$(PY) -m wetlib.drivers.threshold run $(QFLAG) --backend $(BACKEND) --threads $(THREADS)
+	@for s in $(THRESHOLD_SEEDS); do \
+	  $(PY) -m wetlib.drivers.threshold run $(QFLAG) --seed $$s --backend $(BACKEND) --threads $(THREADS) || exit 1; \
+	done
 
 # On a Slurm cluster: the rows not done as job arrays (python3 -m wetlib.drivers.study submit; README,
 # "Running on a cluster"). PARTITION=, ACCOUNT=, DRY_RUN=1 prints the scripts only.

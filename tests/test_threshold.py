@@ -10,7 +10,7 @@ G_STAR = 0.0173        # the stand-in column collapses below this surface tensio
 
 
 def fake_probe(calls):
-    def probe(gamma_s, backend, quick):
+    def probe(gamma_s, backend, quick, seed=0):
         calls.append(gamma_s)
         H0, ell = 0.03, 1e-3 * gamma_s / 0.01        # l grows linearly with gamma_s
         return {"gamma_s": gamma_s, "H0": H0, "l": ell, "l_c": 5 * ell,
@@ -50,3 +50,41 @@ def test_probe_is_the_collapse_study_row_at_study_size():
     assert threshold.probe_row(0.05, False) == rows["g050_a2"]
     quick = threshold.probe_row(0.02, True)
     assert "duration" not in quick["scene_kwargs"]     # QUICK probes run until at rest too
+
+
+def test_a_seeded_probe_is_the_collapse_study_seed_twin():
+    """Seed 1's probes at 0.025 and 0.05 N/m are the study's g025_a2_s1 and g050_a2_s1 rows,
+    seed 0's carry no seed key (so the rows and probes run before seeds still match), and a
+    seeded probe has its own directory."""
+    rows = study.read_rows("collapse", False)
+    assert threshold.probe_row(0.025, False, seed=1) == rows["g025_a2_s1"]
+    assert threshold.probe_row(0.05, False, seed=2) == rows["g050_a2_s2"]
+    assert "seed" not in threshold.probe_row(0.02, True, seed=0)["scene_kwargs"]
+    assert threshold.probe_dir(0.02, True, 1) != threshold.probe_dir(0.02, True, 0)
+    with pytest.raises(Exception, match="seed"):
+        threshold.bisect("fast", True, bracket=(0.01, 0.025), seed=-1)
+
+
+def test_summary_gives_each_seed_and_their_spread(monkeypatch, tmp_path):
+    """Two seeds' bisections written and read back: one summary row each, then their mean and
+    sample std (of the brackets' geometric middles), and the outer ends of both brackets."""
+    monkeypatch.setattr(study, "out_dir", lambda name, quick: str(tmp_path))
+    for seed, g_star in ((0, 0.0173), (1, 0.0150)):
+
+        def probe(gamma_s, backend, quick, seed=0, g_star=g_star):
+            H0, ell = 0.03, 1e-3 * gamma_s / 0.01
+            return {"gamma_s": gamma_s, "H0": H0, "l": ell, "l_c": 5 * ell,
+                    "H0_over_l_c": H0 / (5 * ell), "runout": 1.5 if gamma_s < g_star else 0.02,
+                    "collapsed": gamma_s < g_star}
+        monkeypatch.setattr(threshold, "probe", probe)
+        probes, res = threshold.bisect("fast", True, bracket=(0.01, 0.025), seed=seed)
+        threshold.write(probes, res, True)
+    rows = threshold.summary(True)
+    assert [r["seed"] for r in rows] == [0, 1, "mean"]
+    x = [r["H0_over_l_c"] for r in rows[:2]]
+    assert rows[2]["H0_over_l_c"] == pytest.approx(sum(x) / 2)
+    assert rows[2]["std_over_seeds"] == pytest.approx(abs(x[0] - x[1]) / math.sqrt(2))
+    assert rows[2]["low"] == min(r["low"] for r in rows[:2])
+    assert rows[2]["high"] == max(r["high"] for r in rows[:2])
+    # the larger threshold gamma (seed 0) means the smaller H0 / l_c
+    assert x[0] < x[1]

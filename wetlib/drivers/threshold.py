@@ -1,7 +1,7 @@
 """The cohesive threshold of the wet column: where a column of aspect ratio 2 stops
 collapsing, bisected in gamma_s and reported as H0 / l_c.
 
-    python3 -m wetlib.drivers.threshold run [--quick] [--backend B] [--threads N]
+    python3 -m wetlib.drivers.threshold run [--quick] [--seed S] [--bracket LO HI] [--backend B] [--threads N]
     python3 -m wetlib.drivers.threshold figure
 
 l_c = sigma_R / (rho phi g) is the height at which Rumpf's tensile strength sigma_R =
@@ -13,6 +13,11 @@ probe that has run is read back, not re-run, and a collapse-study row with the s
 definition (g025_a2, g050_a2) serves as a probe, so the bisection resumes where it stopped.
 A column "collapses" when its final runout exceeds COLLAPSE_RUNOUT L0: standing columns creep
 0.01-0.03 L0 while they settle, collapsing ones run out by more than 1 L0.
+
+--seed S bisects on the column packing of seed S (the collapse study's _s<S> twins serve as
+its probes where they match), so that the threshold's spread over packings is measured; its
+probes and result are named with _s<S> (seed 0: no suffix). `figure` draws every seed and
+writes threshold_summary.csv: each seed's threshold, and per size the mean and spread.
 """
 from __future__ import annotations
 
@@ -32,11 +37,14 @@ BRACKETS = {True: (0.01, 0.025), False: (0.025, 0.05)}
 TOLERANCE = 0.1          # the threshold's H0 / l_c to +-10 %: gamma_hi / gamma_lo <= 1.1^2
 
 
-def probe_row(gamma_s, quick):
-    """The collapse study's row definition at this gamma_s (a = 2, run until at rest)."""
+def probe_row(gamma_s, quick, seed=0):
+    """The collapse study's row definition at this gamma_s (a = 2, run until at rest), on
+    the column packing of `seed` (0: the scene's default, no seed key, as the study's rows)."""
     scene, full, small, numerics_by_size = study.STUDIES["collapse"]
     kw = dict(small if quick else full, aspect=ASPECT)
     kw.pop("duration", None)            # QUICK's 50 ms default: the probe runs until at rest
+    if seed:
+        kw["seed"] = int(seed)
     return {"scene": scene, "scene_kwargs": kw, "liquid": {"gamma_s": float(gamma_s)},
             "numerics": dict(numerics_by_size[1 if quick else 0]), "backend": None}
 
@@ -50,18 +58,24 @@ def _existing(row, backend, quick):
     return None
 
 
-def probe_dir(gamma_s, quick):
-    return os.path.join(study.out_dir("threshold", quick), f"g{gamma_s:.5g}")
+def _suffix(seed):
+    return f"_s{seed}" if seed else ""
 
 
-def probe(gamma_s, backend, quick):
+def probe_dir(gamma_s, quick, seed=0):
+    return os.path.join(study.out_dir("threshold", quick), f"g{gamma_s:.5g}{_suffix(seed)}")
+
+
+def probe(gamma_s, backend, quick, seed=0):
     """One probe, run unless done: dict(gamma_s, H0, l, l_c, H0_over_l_c, runout, collapsed)."""
     from ..run.rundir import load_run
-    row = probe_row(gamma_s, quick)
-    d = _existing(row, backend, quick) or probe_dir(gamma_s, quick)
+    row = probe_row(gamma_s, quick, seed)
+    d = _existing(row, backend, quick) or probe_dir(gamma_s, quick, seed)
     if study.run_state(d, row, backend)[0] != "done":
-        print(f"threshold: probe gamma_s = {gamma_s:.5g} N/m -> {d}", file=sys.stderr, flush=True)
-        study.run_row(row, backend, d, {"study": "threshold", "gamma_s": gamma_s, "quick": quick})
+        print(f"threshold: probe gamma_s = {gamma_s:.5g} N/m, seed {seed} -> {d}",
+              file=sys.stderr, flush=True)
+        study.run_row(row, backend, d, {"study": "threshold", "gamma_s": gamma_s, "quick": quick,
+                                        "seed": seed})
     run = load_run(d)
     s, der = run.summary, run.meta["derived"]
     rho = run.meta["params"]["material"]["rho"]
@@ -71,31 +85,35 @@ def probe(gamma_s, backend, quick):
     if runout <= COLLAPSE_RUNOUT and not s.get("stopped_at_rest"):
         raise RuntimeError(f"probe {d}: runout {runout:.3f} L0 and still moving at the end: "
                            "neither collapsed nor standing")
-    return {"gamma_s": gamma_s, "run": os.path.relpath(d, study.ROOT), "H0": der["scene"]["H0"],
+    return {"gamma_s": gamma_s, "seed": seed, "run": os.path.relpath(d, study.ROOT),
+            "H0": der["scene"]["H0"],
             "coordination": Z, "l": ell, "l_c": Z * ell, "H0_over_l_c": der["scene"]["H0"] / (Z * ell),
             "runout": runout, "collapsed": runout > COLLAPSE_RUNOUT,
             "final_E_k_deposit_over_Ep0": s.get("final_E_k_deposit_over_Ep0"), "wall_s": s["wall_s"]}
 
 
-def bisect(backend, quick, bracket=None, tol=TOLERANCE):
+def bisect(backend, quick, bracket=None, tol=TOLERANCE, seed=0):
     """Geometric bisection in gamma_s until the bracket's H0 / l_c is known to +-tol; the
     probes (bracket ends first) and the threshold."""
     lo, hi = bracket or BRACKETS[quick]
     if not 0 < lo < hi:
         raise ParameterError(f"bracket = {lo!r}, {hi!r}: need 0 < gamma_collapses < gamma_stands")
-    probes = [probe(lo, backend, quick), probe(hi, backend, quick)]
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParameterError(f"seed = {seed!r}: a whole number >= 0 is required")
+    probes = [probe(lo, backend, quick, seed), probe(hi, backend, quick, seed)]
     if not probes[0]["collapsed"] or probes[1]["collapsed"]:
         raise RuntimeError(f"the bracket does not hold: gamma_s = {lo:g} N/m "
                            f"{'collapses' if probes[0]['collapsed'] else 'stands'}, {hi:g} N/m "
                            f"{'collapses' if probes[1]['collapsed'] else 'stands'}; give another")
     while hi / lo > (1 + tol) ** 2:
         mid = math.sqrt(lo * hi)
-        p = probe(mid, backend, quick)
+        p = probe(mid, backend, quick, seed)
         probes.append(p)
         lo, hi = (mid, hi) if p["collapsed"] else (lo, mid)
     at = {p["gamma_s"]: p for p in probes}
     x_hi, x_lo = at[lo]["H0_over_l_c"], at[hi]["H0_over_l_c"]   # l_c grows with gamma_s
-    result = {"quick": quick, "n": probe_row(lo, quick)["scene_kwargs"]["n"], "aspect": ASPECT,
+    result = {"quick": quick, "seed": seed, "n": probe_row(lo, quick)["scene_kwargs"]["n"],
+              "aspect": ASPECT,
               "gamma_collapses": lo, "gamma_stands": hi, "H0_over_l_c_low": x_lo,
               "H0_over_l_c_high": x_hi, "H0_over_l_c": math.sqrt(x_lo * x_hi),
               "half_width": 0.5 * (x_hi - x_lo) / math.sqrt(x_lo * x_hi),
@@ -108,29 +126,79 @@ def write(probes, result, quick):
     from ..run.rundir import write_json, write_table
     base = study.out_dir("threshold", quick)
     os.makedirs(base, exist_ok=True)
-    write_table(pd.DataFrame(probes), os.path.join(base, "threshold_probes.csv"))
-    write_json(os.path.join(base, "threshold.json"), result)
+    tag = _suffix(result.get("seed", 0))
+    write_table(pd.DataFrame(probes), os.path.join(base, f"threshold_probes{tag}.csv"))
+    write_json(os.path.join(base, f"threshold{tag}.json"), result)
+
+
+def results(quick):
+    """Every seed's bisection at one size: [(result, probes DataFrame)], seed 0 first."""
+    import glob
+    import json
+    import re
+    import pandas as pd
+    base = study.out_dir("threshold", quick)
+    out = []
+    for path in glob.glob(os.path.join(base, "threshold*.json")):
+        m = re.fullmatch(r"threshold(_s(\d+))?\.json", os.path.basename(path))
+        if not m:
+            continue
+        tag = m.group(1) or ""
+        probes = os.path.join(base, f"threshold_probes{tag}.csv")
+        if not os.path.exists(probes):
+            continue
+        with open(path) as f:
+            res = json.load(f)
+        res.setdefault("seed", int(m.group(2) or 0))     # results written before seeds
+        out.append((res, pd.read_csv(probes)))
+    return sorted(out, key=lambda rp: rp[0]["seed"])
+
+
+def summary(quick):
+    """One row a seed (its bracket in H0 / l_c), then the size's mean and spread over seeds
+    (the geometric middle of each bracket; the std needs two seeds)."""
+    import statistics
+    rows = []
+    for res, _ in results(quick):
+        rows.append({"n": res["n"], "seed": res["seed"], "H0_over_l_c": res["H0_over_l_c"],
+                     "half_width": res["half_width"], "low": res["H0_over_l_c_low"],
+                     "high": res["H0_over_l_c_high"], "gamma_collapses": res["gamma_collapses"],
+                     "gamma_stands": res["gamma_stands"]})
+    if rows:
+        x = [r["H0_over_l_c"] for r in rows]
+        rows.append({"n": rows[0]["n"], "seed": "mean", "H0_over_l_c": statistics.fmean(x),
+                     "half_width": None, "low": min(r["low"] for r in rows),
+                     "high": max(r["high"] for r in rows), "gamma_collapses": None,
+                     "gamma_stands": None,
+                     "std_over_seeds": statistics.stdev(x) if len(x) > 1 else None,
+                     "n_seeds": len(x)})
+    return rows
+
+
+MARKERS = "os^Dv"
 
 
 def figure():
-    """Runout against H0 / l_c for the probes of both sizes, the bracket shaded."""
-    import json
+    """Runout against H0 / l_c for the probes of both sizes and every seed, each bracket
+    shaded; threshold_summary.csv beside each size's probes."""
     import pandas as pd
     from ..run.plots import _save, plt
+    from ..run.rundir import write_table
     fig, ax = plt.subplots(figsize=(5.8, 4.2))
     drawn = []
     for k, quick in enumerate((True, False)):
-        base = study.out_dir("threshold", quick)
-        path = os.path.join(base, "threshold_probes.csv")
-        if not os.path.exists(path):
+        runs = results(quick)
+        if not runs:
             continue
-        df = pd.read_csv(path)
-        with open(os.path.join(base, "threshold.json")) as f:
-            res = json.load(f)
-        lab = f"{res['n']} grains"
-        ax.plot(df["H0_over_l_c"], df["runout"], "o", color=f"C{k}", label=f"{lab}: probes")
-        ax.axvspan(res["H0_over_l_c_low"], res["H0_over_l_c_high"], color=f"C{k}", alpha=0.2,
-                   label=f"{lab}: threshold H0/l_c = {res['H0_over_l_c']:.2f} +- {100 * res['half_width']:.0f} %")
+        base = study.out_dir("threshold", quick)
+        for res, df in runs:
+            lab = f"{res['n']} grains, packing {res['seed']}"
+            mark = MARKERS[res["seed"] % len(MARKERS)]
+            ax.plot(df["H0_over_l_c"], df["runout"], mark, color=f"C{k}", mfc="none" if res["seed"] else None)
+            ax.axvspan(res["H0_over_l_c_low"], res["H0_over_l_c_high"], color=f"C{k}",
+                       alpha=0.25 / len(runs),
+                       label=f"{lab} ({mark}): H0/l_c = {res['H0_over_l_c']:.2f} +- {100 * res['half_width']:.0f} %")
+        write_table(pd.DataFrame(summary(quick)), os.path.join(base, "threshold_summary.csv"))
         drawn.append(base)
     if not drawn:
         plt.close(fig)
@@ -144,8 +212,9 @@ def figure():
     ax.set_xticks([1, 2, 3, 4, 5, 6, 8, 10])
     ax.set_xlabel("H0 / l_c, l_c = sigma_R / (rho phi g) (-)")
     ax.set_ylabel("final runout (L - L0) / L0 (-)")
-    ax.set_title("wet column, a = 2: the cohesive threshold, bisected in gamma_s", fontsize=9)
-    ax.legend(fontsize=7, loc="center right")    # probes lie top right and bottom left
+    ax.set_title("wet column, a = 2: the cohesive threshold, bisected in gamma_s\n"
+                 "(markers: probes; shaded: each packing's bracket)", fontsize=9)
+    ax.legend(fontsize=6.5, loc="center right")    # probes lie top right and bottom left
     first = os.path.join(drawn[0], "collapse_threshold.png")
     _save(fig, first)                   # atomic: temporary name, then rename
     for base in drawn[1:]:              # the same figure beside each size's probes
@@ -162,15 +231,19 @@ def main(argv=None):
     ap.add_argument("--backend", default=study.DEFAULT_BACKEND, choices=backends.names())
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=0, help="the column packing's seed (default 0)")
+    ap.add_argument("--bracket", type=float, nargs=2, metavar=("COLLAPSES", "STANDS"),
+                    help="gamma_s (N/m) where the column collapses and where it stands "
+                         "(default: from the collapse study's rows at this size)")
     a = ap.parse_args(argv)
 
     def command():
         if a.cmd == "run":
             from ..cli import set_threads
             set_threads(a.backend, a.threads)
-            probes, result = bisect(a.backend, a.quick)
+            probes, result = bisect(a.backend, a.quick, a.bracket, seed=a.seed)
             write(probes, result, a.quick)
-            print(f"threshold ({result['n']} grains): H0/l_c = {result['H0_over_l_c']:.3f} "
+            print(f"threshold ({result['n']} grains, packing {a.seed}): H0/l_c = {result['H0_over_l_c']:.3f} "
                   f"+- {100 * result['half_width']:.1f} %, between gamma_s = "
                   f"{result['gamma_collapses']:.4g} (collapses) and {result['gamma_stands']:.4g} N/m (stands)")
         figure()
