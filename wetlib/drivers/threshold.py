@@ -176,6 +176,7 @@ def summary(quick):
 
 
 MARKERS = "os^Dv"
+HATCHES = ("", "//", "\\\\", "xx", "..")
 
 
 def figure():
@@ -195,8 +196,10 @@ def figure():
             lab = f"{res['n']} grains, packing {res['seed']}"
             mark = MARKERS[res["seed"] % len(MARKERS)]
             ax.plot(df["H0_over_l_c"], df["runout"], mark, color=f"C{k}", mfc="none" if res["seed"] else None)
-            ax.axvspan(res["H0_over_l_c_low"], res["H0_over_l_c_high"], color=f"C{k}",
-                       alpha=0.25 / len(runs),
+            # one packing's bracket: filled for the first, hatched for the others
+            ax.axvspan(res["H0_over_l_c_low"], res["H0_over_l_c_high"], facecolor=f"C{k}",
+                       alpha=0.2 if res["seed"] == 0 else 0.35, edgecolor=f"C{k}", lw=0.5,
+                       fill=res["seed"] == 0, hatch=HATCHES[res["seed"] % len(HATCHES)],
                        label=f"{lab} ({mark}): H0/l_c = {res['H0_over_l_c']:.2f} +- {100 * res['half_width']:.0f} %")
         write_table(pd.DataFrame(summary(quick)), os.path.join(base, "threshold_summary.csv"))
         drawn.append(base)
@@ -214,7 +217,7 @@ def figure():
     ax.set_ylabel("final runout (L - L0) / L0 (-)")
     ax.set_title("wet column, a = 2: the cohesive threshold, bisected in gamma_s\n"
                  "(markers: probes; shaded: each packing's bracket)", fontsize=9)
-    ax.legend(fontsize=6.5, loc="center right")    # probes lie top right and bottom left
+    ax.legend(fontsize=6.5, loc="lower right")     # probes lie top right and bottom left
     first = os.path.join(drawn[0], "collapse_threshold.png")
     _save(fig, first)                   # atomic: temporary name, then rename
     for base in drawn[1:]:              # the same figure beside each size's probes
