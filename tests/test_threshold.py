@@ -9,13 +9,13 @@ from wetlib.drivers import study, threshold
 G_STAR = 0.0173        # the stand-in column collapses below this surface tension
 
 
-def fake_probe(calls):
+def fake_probe(calls, g_star=G_STAR):
     def probe(gamma_s, backend, quick, seed=0):
         calls.append(gamma_s)
         H0, ell = 0.03, 1e-3 * gamma_s / 0.01        # l grows linearly with gamma_s
         return {"gamma_s": gamma_s, "H0": H0, "l": ell, "l_c": 5 * ell,
-                "H0_over_l_c": H0 / (5 * ell), "runout": 1.5 if gamma_s < G_STAR else 0.02,
-                "collapsed": gamma_s < G_STAR}
+                "H0_over_l_c": H0 / (5 * ell), "runout": 1.5 if gamma_s < g_star else 0.02,
+                "collapsed": gamma_s < g_star}
     return probe
 
 
@@ -69,14 +69,8 @@ def test_summary_gives_each_seed_and_their_spread(monkeypatch, tmp_path):
     """Two seeds' bisections written and read back: one summary row each, then their mean and
     sample std (of the brackets' geometric middles), and the outer ends of both brackets."""
     monkeypatch.setattr(study, "out_dir", lambda name, quick: str(tmp_path))
-    for seed, g_star in ((0, 0.0173), (1, 0.0150)):
-
-        def probe(gamma_s, backend, quick, seed=0, g_star=g_star):
-            H0, ell = 0.03, 1e-3 * gamma_s / 0.01
-            return {"gamma_s": gamma_s, "H0": H0, "l": ell, "l_c": 5 * ell,
-                    "H0_over_l_c": H0 / (5 * ell), "runout": 1.5 if gamma_s < g_star else 0.02,
-                    "collapsed": gamma_s < g_star}
-        monkeypatch.setattr(threshold, "probe", probe)
+    for seed, g_star in ((0, G_STAR), (1, 0.0150)):
+        monkeypatch.setattr(threshold, "probe", fake_probe([], g_star))
         probes, res = threshold.bisect("fast", True, bracket=(0.01, 0.025), seed=seed)
         threshold.write(probes, res, True)
     rows = threshold.summary(True)
