@@ -13,6 +13,8 @@ Both write the same 12 numbers a contact (force, both torques, the spring); the 
 that they are bitwise equal. Each loop is a `prange` of a parallel function run on one thread,
 so that numba marks its arrays `noalias`, as in the engine's parfors (one argument an array:
 numba's alias analysis counts a row taken inside as an alias, and the parfor then loses it).
+It is a measurement, not an engine: no run uses it, and its select form of the law is held
+bit for bit to fast_kernels' functions (`indexed`) every time it runs.
 Run on a quiet machine: /usr/bin/python3 results/bench/experiments/soa_contacts.py
 """
 import math
