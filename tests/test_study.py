@@ -166,6 +166,30 @@ def test_ensemble_groups_rows_that_differ_by_seed_only(tmp_path):
     assert (tmp_path / "impact_ensemble.png").exists()
 
 
+def test_ensemble_tabulates_several_measures_of_the_named_rows_only(tmp_path):
+    """Each measure gets its own mean and spread; `ids` keeps other sweeps' seeds out (the
+    column study's runout rows beside figure 6's)."""
+    import pandas as pd
+    from wetlib.drivers import study
+
+    def run(runout, height, aspect=2.0, seed=0):
+        kw = {"aspect": aspect} | ({"seed": seed} if seed else {})
+        return {"row": {"liquid": {"gamma_s": 0.05}, "scene_kwargs": kw, "backend": None},
+                "summary": {"final_runout": runout, "final_height_over_H0": height,
+                            "row_stamp": {"model_version": "2"}},
+                "meta": {"backend": "fast"}}
+    runs = {"g050_a2": run(0.02, 0.99), "g050_a2_s1": run(0.04, 0.97),
+            "runout_a3": run(4.0, 0.3, 3.0), "runout_a3_s1": run(4.2, 0.3, 3.0, 1)}
+    study._ensemble(str(tmp_path), "collapse", runs, ("final_runout", "final_height_over_H0"),
+                    "runout (-)", "t", ids=["g050_a2"])
+    df = pd.read_csv(tmp_path / "collapse_ensemble.csv")
+    assert len(df) == 1 and df.rows[0] == "g050_a2 g050_a2_s1"
+    assert abs(df.final_runout_mean[0] - 0.03) < 1e-15 and abs(df.final_height_over_H0_mean[0] - 0.98) < 1e-15
+    # sample std of two values a apart: a / sqrt(2)
+    assert abs(df.final_height_over_H0_std[0] - 0.02 / 2 ** 0.5) < 1e-15
+    assert abs(df.rel_spread[0] - (0.02 / 2 ** 0.5) / 0.03) < 1e-12   # of the first measure
+
+
 def test_no_runout_exponent_from_the_seeds_of_one_aspect_ratio():
     """Three packings at a = 3 scatter in measured a (2.94-2.97): no slope through them."""
     from wetlib.drivers.study import exponent_fit

@@ -479,6 +479,10 @@ def collapse_figures(base, name, quick, runs):
                              ("fig6b_collapse_Ecz.png", "E_cz", "vertical")):
         _seed_bands(base, fname, runs, ids, col, f"{col} / E_p0 (-)",
                     f"Fig. 6{fname[4]}: {what} kinetic energy, column a = 2")
+    _ensemble(base, name, runs, ("final_runout", "final_height_over_H0", "peak_E_cx_over_Ep0",
+                                 "peak_E_cz_over_Ep0"),
+              "runout (L_inf - L0) / L0 (-), 99th-percentile front",
+              "column a = 2: runout over packings (seeds)", ids=ids)
     _curves(base, "collapse_viscosity_Ecx.png", runs,
             [r for r in ("g010_a2", "g010_a2_eta01", "g010_a2_eta1") if r in gam], "E_cx",
             "E_cx / E_p0 (-)", "collapse with gamma_s = 0.01 N/m: liquid viscosity",
@@ -607,15 +611,20 @@ FIGURES = {"compression": compression_figures, "impact": impact_figures,
            "collapse": collapse_figures, "strength": strength_figures}
 
 
-def _ensemble(base, name, runs, measure, ylabel, title):
+def _ensemble(base, name, runs, measures, ylabel, title, ids=None):
     """Rows that differ by their packing's seed only (same liquid, same scene arguments, the
-    study's engine): the mean, spread and range of one summary measure, as a table
-    (<name>_ensemble.csv) and against gamma_s with error bars (one standard deviation)."""
+    study's engine): the mean, spread and range of each summary measure in `measures`, as a
+    table (<name>_ensemble.csv), and the first against gamma_s with error bars (one standard
+    deviation). `ids`, where given, names the rows whose seed twins (<id>_s1, ...) are grouped;
+    other rows (a study's other sweeps) stay out."""
     import numpy as np
     import pandas as pd
+    measures = (measures,) if isinstance(measures, str) else tuple(measures)
     groups = {}
     for rid, r in runs.items():
-        if r["row"]["backend"] is not None or measure not in r["summary"]:
+        if r["row"]["backend"] is not None or any(m not in r["summary"] for m in measures):
+            continue
+        if ids is not None and re.sub(r"_s\d+$", "", rid) not in ids:
             continue
         kw = {k: v for k, v in r["row"]["scene_kwargs"].items() if k != "seed"}
         # never mix engines or model versions (a stale row run on another engine stays apart)
@@ -624,18 +633,23 @@ def _ensemble(base, name, runs, measure, ylabel, title):
                           "model": stamp.get("model_version")}, sort_keys=True)
         groups.setdefault(key, []).append(rid)
     rows = []
-    for key, ids in groups.items():
-        if len(ids) < 2:
+    for key, members in groups.items():
+        if len(members) < 2:
             continue
-        y = np.array([runs[r]["summary"][measure] for r in ids])
-        liq = runs[ids[0]]["row"]["liquid"]
-        rows.append({"gamma_s": liq.get("gamma_s", 0.072), "liquid": _liquid_label(liq),
-                     "rows": " ".join(ids), "n_packings": len(ids), f"{measure}_mean": y.mean(),
-                     f"{measure}_std": y.std(ddof=1), f"{measure}_min": y.min(), f"{measure}_max": y.max(),
-                     "rel_spread": y.std(ddof=1) / abs(y.mean()) if y.mean() else np.nan})
+        liq = runs[members[0]]["row"]["liquid"]
+        row = {"gamma_s": liq.get("gamma_s", 0.072), "liquid": _liquid_label(liq),
+               "rows": " ".join(members), "n_packings": len(members)}
+        for m in measures:
+            y = np.array([runs[r]["summary"][m] for r in members])
+            row.update({f"{m}_mean": y.mean(), f"{m}_std": y.std(ddof=1), f"{m}_min": y.min(),
+                        f"{m}_max": y.max()})
+        y = np.array([runs[r]["summary"][measures[0]] for r in members])
+        row["rel_spread"] = y.std(ddof=1) / abs(y.mean()) if y.mean() else np.nan   # of the first
+        rows.append(row)
     if not rows:
         return
     df = pd.DataFrame(rows).sort_values("gamma_s")
+    measure = measures[0]
     write_table(df, os.path.join(base, f"{name}_ensemble.csv"))
     from ..run.plots import plt
     fig, ax = plt.subplots(figsize=(5, 4))
