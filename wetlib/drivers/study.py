@@ -620,6 +620,7 @@ def _ensemble(base, name, runs, measures, ylabel, title, ids=None):
     import numpy as np
     import pandas as pd
     measures = (measures,) if isinstance(measures, str) else tuple(measures)
+    measure = measures[0]                 # the one drawn, and the one rel_spread is of
     groups = {}
     for rid, r in runs.items():
         if r["row"]["backend"] is not None or any(m not in r["summary"] for m in measures):
@@ -643,13 +644,12 @@ def _ensemble(base, name, runs, measures, ylabel, title, ids=None):
             y = np.array([runs[r]["summary"][m] for r in members])
             row.update({f"{m}_mean": y.mean(), f"{m}_std": y.std(ddof=1), f"{m}_min": y.min(),
                         f"{m}_max": y.max()})
-        y = np.array([runs[r]["summary"][measures[0]] for r in members])
-        row["rel_spread"] = y.std(ddof=1) / abs(y.mean()) if y.mean() else np.nan   # of the first
+        mean, std = row[f"{measure}_mean"], row[f"{measure}_std"]
+        row["rel_spread"] = std / abs(mean) if mean else np.nan    # of the first measure
         rows.append(row)
     if not rows:
         return
     df = pd.DataFrame(rows).sort_values("gamma_s")
-    measure = measures[0]
     write_table(df, os.path.join(base, f"{name}_ensemble.csv"))
     from ..run.plots import plt
     fig, ax = plt.subplots(figsize=(5, 4))
