@@ -134,7 +134,8 @@ def _threads_run(threads, spec, steps):
     be = backends.make_backend(spec, "fast")
     be.advance(steps)
     fr = be.frame()
-    return fr.pos.copy(), fr.vel.copy(), be.engine.angvel.copy(), fr.n_bridges
+    return (fr.pos.copy(), fr.vel.copy(), be.engine.angvel.copy(), fr.n_bridges,
+            dict(fr.energy_budget))
 
 
 @pytest.mark.skipif(fast.max_threads() < 2, reason="one core: no second thread to compare")
@@ -153,6 +154,8 @@ def test_thread_count_gives_bitwise_identical_results():
     for a, b in zip(one[:3], two[:3]):
         assert np.array_equal(a, b)          # bit for bit, not merely close
     assert not np.array_equal(one[0], spec.pos)  # and it moved
+    # the energy budget too: its sums run serially in pair order, whatever the threads
+    assert one[4] == two[4] and one[4]["D_normal"] > 0
 
 
 def test_wet_compression_1000_grains_agrees_with_reference():
