@@ -177,7 +177,9 @@ def run_state(run_dir, row, backend):
     be = row["backend"] or backend
     path = os.path.join(run_dir, "summary.json")
     if not os.path.exists(path):
-        return "missing", "no summary.json"
+        from ..run.checkpoint import describe
+        part = describe(run_dir)       # a row stopped part-way resumes from its checkpoint
+        return "missing", "no summary.json" + (f"; resumes from its {part}" if part else "")
     try:
         with open(path) as f:
             s = json.load(f)

@@ -56,6 +56,8 @@ class Backend(Protocol):
     def frame(self) -> Frame: ...
     def set_wall_speed_factor(self, f: float) -> None: ...
     def close(self) -> None: ...
+    # a resumable engine (EngineInfo.resumable) also has state() -> picklable and
+    # restore(state), which continues bit for bit (the checkpoints of long runs)
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,7 @@ class EngineInfo:
     coulomb: tuple                 # Coulomb rules it applies; the first is its native rule
     clip_normal: tuple             # clip settings it applies
     multirate: bool                # applies numerics.bridge_every > 1
+    resumable: bool                # has state() / restore(): a run can resume from a checkpoint
     available: Callable[[], bool] = field(default=lambda: True)
 
     def load(self):
@@ -86,11 +89,13 @@ def _numba_available():
 REGISTRY = {
     "reference": EngineInfo("reference", ".reference_backend", "ReferenceBackend",
                             coulomb=("trial", "elastic"), clip_normal=(True, False),
-                            multirate=False),
+                            multirate=False, resumable=True),
     "fast": EngineInfo("fast", ".fast_backend", "FastBackend", coulomb=("trial", "elastic"),
-                       clip_normal=(True, False), multirate=False, available=_numba_available),
+                       clip_normal=(True, False), multirate=False, resumable=True,
+                       available=_numba_available),
     "yade": EngineInfo("yade", ".yade_backend", "YadeBackend", coulomb=("elastic",),
-                       clip_normal=(True,), multirate=True, available=_yade_available),
+                       clip_normal=(True,), multirate=True, resumable=False,
+                       available=_yade_available),
 }
 
 

@@ -60,15 +60,19 @@ def minimum_image(d, period_y):
     return d
 
 
-def moving_pairs(fixed):
+class moving_pairs:
     """The pair filter that keeps the pairs where something can move: it drops a fixed sphere
     against a fixed sphere or a wall (walls move as prescribed: no force on either side moves
     anything). Such a pair would only add a constant, fictitious elastic energy to the budget
     (the column's bed grains sit half inside its back wall) and, with wet walls, bridges that
-    take a share of the liquid."""
-    fixed = np.asarray(fixed, dtype=bool)
-    n = len(fixed)
-    return lambda i, j: ~(fixed[i] & ((j >= n) | fixed[np.minimum(j, n - 1)]))
+    take a share of the liquid. A class, not a closure: an engine's checkpoint pickles it."""
+
+    def __init__(self, fixed):
+        self.fixed = np.asarray(fixed, dtype=bool)
+
+    def __call__(self, i, j):
+        fixed, n = self.fixed, len(self.fixed)
+        return ~(fixed[i] & ((j >= n) | fixed[np.minimum(j, n - 1)]))
 
 
 class VerletList:

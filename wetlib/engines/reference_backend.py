@@ -71,5 +71,13 @@ class ReferenceBackend:
                      bridges_formed=0 if b is None else b.n_formed,
                      bridges_ruptured=0 if b is None else b.n_ruptured)
 
+    def state(self):
+        """Everything the next steps depend on, picklable (a checkpoint): the engine whole."""
+        return self.engine
+
+    def restore(self, state):
+        """Continue from a state() of the same scene, bit for bit."""
+        self.engine = state
+
     def close(self):
         pass

@@ -146,6 +146,11 @@ def terminate_cleanly():
         pass
 
 
+def terminating() -> bool:
+    """SIGTERM has arrived (a run saves its checkpoint before it stops)."""
+    return bool(_stop_signal)
+
+
 def check_terminated():
     """Raise Terminated if SIGTERM has arrived (called where unwinding is safe)."""
     if _stop_signal:

@@ -21,7 +21,7 @@ import numpy as np
 from .. import __version__
 from ..scenes import measures
 from ..physics.forces import CapillaryLaw
-from . import rundir
+from . import checkpoint, rundir
 from ..errors import BlowUp
 from .progress import Progress
 from .rundir import write_json
@@ -223,22 +223,38 @@ def output_grid(spec: SceneSpec):
     return k_out, max(1, int(math.ceil(spec.duration / (k_out * dt))))
 
 
-def simulate(spec: SceneSpec, be, on_row=None, label=None):
+def simulate(spec: SceneSpec, be, on_row=None, label=None, keeper=None, extra=None):
     """Advance the scene row by row: wall ramp, measures, energy guard, progress; stop
     early where the scene says it has come to rest (spec.at_rest).
 
     on_row(r, frame) is called after each row (snapshots). Returns (rows, wall seconds of the
     loop, of which seconds spent stepping). Shared by run_scene and the work-precision study,
     so both time the same work.
+
+    keeper (checkpoint.Keeper): resume from this run's checkpoint where there is one, and save
+    one between rows every keeper.every_s and when SIGTERM has arrived. `extra` (a dict of the
+    caller's state, run_scene's snapshots) is saved with it and, on resume, refilled in place.
+    The seconds returned include those of the runs before the resume.
     """
     dt = spec.params.numerics.dt
     k_out, n_rows = output_grid(spec)
-    rows = [row_measures(spec, be)]
+    saved = keeper.load() if keeper else None
+    if saved:
+        be.restore(saved["engine"])
+        rows, first, before, stepping = (saved["rows"], saved["next_row"], saved["loop_s"],
+                                         saved["stepping_s"])
+        extra.update(saved["extra"])
+        keeper.segments = saved["segments"] + [{"step": be.step_count, "git_commit": git_commit()}]
+    else:
+        rows, first, before, stepping = [row_measures(spec, be)], 1, 0.0, 0.0
+        if keeper:
+            keeper.segments = [{"step": 0, "git_commit": git_commit()}]
     guard = EnergyGuard(spec, be, rows[0])
-    prog = Progress(n_rows * k_out, label) if label else None
+    if saved:
+        guard.P_wall_max = saved["P_wall_max"]
+    prog = Progress(n_rows * k_out, label, start_step=be.step_count) if label else None
     t0 = time.perf_counter()
-    stepping = 0.0
-    for r in range(1, n_rows + 1):
+    for r in range(first, n_rows + 1):
         if spec.wall_ramp_time > 0:
             # piecewise-constant ramp, one value per output interval (the same on both
             # backends): the interval's mid-time over the ramp time
@@ -247,7 +263,6 @@ def simulate(spec: SceneSpec, be, on_row=None, label=None):
         t_a = time.perf_counter()
         be.advance(k_out)
         stepping += time.perf_counter() - t_a
-        rundir.check_terminated()
         fr = be.frame()
         rows.append(frame_measures(spec, fr))
         guard.check(rows[-1], fr)
@@ -255,23 +270,39 @@ def simulate(spec: SceneSpec, be, on_row=None, label=None):
             on_row(r, fr)
         if prog:
             prog.update(be.step_count, be.time)
-        if spec.at_rest is not None and spec.at_rest(spec, rows):
+        at_rest = spec.at_rest is not None and spec.at_rest(spec, rows)
+        if keeper and not at_rest and r < n_rows and (keeper.due() or rundir.terminating()):
+            keeper.save(dict(engine=be.state(), rows=rows, next_row=r + 1, stepping_s=stepping,
+                             loop_s=before + time.perf_counter() - t0, P_wall_max=guard.P_wall_max,
+                             extra=extra, segments=keeper.segments))
+            if rundir.terminating():
+                print(f"stopping at row {r}: checkpoint saved in {keeper.path}; the same command "
+                      "resumes from it", file=sys.stderr, flush=True)
+        rundir.check_terminated()
+        if at_rest:
             break                       # come to rest: the rest of the duration is wasted
-    return rows, time.perf_counter() - t0, stepping
+    return rows, before + time.perf_counter() - t0, stepping
 
 
 N_SNAPSHOTS = 6         # grain snapshots a run keeps unless told (pictures; a movie wants more)
 
 
 def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=None,
-              n_snapshots=N_SNAPSHOTS, extra_meta=None, extra_summary=None):
-    """Run the scene; return the summary dict. Writes out_dir atomically."""
+              n_snapshots=N_SNAPSHOTS, extra_meta=None, extra_summary=None,
+              checkpoint_every_s=checkpoint.EVERY_S):
+    """Run the scene; return the summary dict. Writes out_dir atomically.
+
+    On a resumable engine the run saves a checkpoint every checkpoint_every_s wall seconds
+    (None: never) and on SIGTERM, and a run of the same scene into the same out_dir resumes
+    from it (see checkpoint.py)."""
+    from ..engines.backends import info
     out_dir = rundir.check_out_dir(out_dir)   # refuse a path we may not replace, first
     be = make_backend(spec, backend)      # validates dt before anything is written
     dt = spec.params.numerics.dt
     k_out, n_rows = output_grid(spec)
     total = n_rows * k_out
     tmp = rundir.make_tmp(out_dir)
+    keeper = None
     try:
         meta = {"scene": spec.name, "backend": backend, "params": spec.params.to_dict(),
                 "scene_arguments": spec.arguments,
@@ -283,6 +314,8 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
         if extra_meta:
             meta.update(extra_meta)
         write_json(os.path.join(tmp, "params.json"), meta)
+        if checkpoint_every_s is not None and info(backend).resumable:
+            keeper = checkpoint.Keeper(out_dir, meta, checkpoint_every_s)
         snap_at = set(np.linspace(0, n_rows, n_snapshots).round().astype(int).tolist())
         focus = None
         if spec.focus_time is not None:
@@ -294,7 +327,11 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
         def on_row(r, fr):
             if r in snap_at:
                 _snapshot(snaps, r, fr)
-        rows, wall, _ = simulate(spec, be, on_row, f"{spec.name}/{backend}" if progress else None)
+        rows, wall, _ = simulate(spec, be, on_row, f"{spec.name}/{backend}" if progress else None,
+                                 keeper, snaps)
+        if keeper and len(keeper.segments) > 1:     # resumed: say from where, on which code
+            meta["segments"] = keeper.segments
+            write_json(os.path.join(tmp, "params.json"), meta)
         if len(rows) - 1 < n_rows:     # stopped at rest: its last row is a snapshot too
             _snapshot(snaps, len(rows) - 1, be.frame())
         total = (len(rows) - 1) * k_out
@@ -311,10 +348,17 @@ def run_scene(spec: SceneSpec, backend: str, out_dir: str, progress=True, argv=N
         be.close()
         rundir.check_terminated()         # the last point at which nothing has been replaced
         rundir.commit(tmp, out_dir)
-        return summary
+    except BlowUp:
+        if keeper:      # a blow-up repeats from any checkpoint of the run: start over
+            keeper.remove()
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    if keeper:
+        keeper.remove()
+    return summary
 
 
 def portable_command(argv):

@@ -1,0 +1,79 @@
+"""Checkpoints of long runs: a run stopped by SIGTERM and run again resumes where it stopped,
+bit for bit the run it would have been; a checkpoint of another run is never used."""
+import dataclasses
+import json
+import os
+
+import pytest
+
+from wetlib import scenes
+from wetlib.engines import backends
+from wetlib.physics.params import Liquid, Params
+from wetlib.run import checkpoint, rundir
+from wetlib.run.runner import run_scene
+
+RESUMABLE = [n for n in backends.available() if backends.info(n).resumable]
+WET = Params(liquid=Liquid(gamma_s=0.072))
+
+
+def _spec(params=WET):
+    # the plate ramp spans the stop: the resumed run must pick up the wall speed too
+    return scenes.compression(params, n=40, wall_speed=0.2, strain=0.05, ramp=0.5, output_dt=2e-5)
+
+
+def _stopping_at(spec, n_rows):
+    """The scene, with SIGTERM's handler 'called' once n_rows rows exist (at_rest is asked
+    after every row, so this is where a real signal between rows would land)."""
+    def at_rest(spec_, rows):
+        if len(rows) == n_rows and not rundir._stop_signal:
+            rundir._stop_signal.append(15)
+        return False
+    return dataclasses.replace(spec, at_rest=at_rest)
+
+
+@pytest.mark.parametrize("backend", RESUMABLE)
+def test_a_stopped_run_resumes_bit_for_bit(backend, tmp_path):
+    straight = tmp_path / "straight"
+    run_scene(_spec(), backend, str(straight), progress=False)
+    out = tmp_path / "resumed"
+    try:
+        with pytest.raises(rundir.Terminated):
+            # every_s = 0: a checkpoint after every row (a row's worth of steps at most is lost)
+            run_scene(_stopping_at(_spec(), 6), backend, str(out), progress=False,
+                      checkpoint_every_s=0.0)
+    finally:
+        rundir._stop_signal.clear()
+    assert not out.exists()                            # nothing that looks finished
+    assert os.path.exists(checkpoint.path_for(str(out)))
+    assert "step" in checkpoint.describe(str(out))
+    run_scene(_spec(), backend, str(out), progress=False)
+    assert not os.path.exists(checkpoint.path_for(str(out)))   # removed once finished
+    assert (out / "timeseries.csv").read_bytes() == (straight / "timeseries.csv").read_bytes()
+    a, b = (json.load(open(d / "summary.json")) for d in (straight, out))
+    for k in a:
+        if k not in ("wall_s", "particle_steps_per_s"):
+            assert a[k] == b[k], k
+    segments = json.load(open(out / "params.json"))["segments"]
+    assert [s["step"] for s in segments][0] == 0 and segments[1]["step"] > 0
+
+
+def test_a_checkpoint_of_another_run_is_not_used(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    meta = {"scene": "compression", "backend": "reference", "params": WET.to_dict()}
+    keeper = checkpoint.Keeper(out, meta)
+    keeper.save({"engine": None})
+    other = dict(meta, params=Params(liquid=Liquid(gamma_s=0.05)).to_dict())
+    assert checkpoint.Keeper(out, other).load() is None
+    assert "starting over" in capsys.readouterr().err
+    assert not os.path.exists(keeper.path)             # removed, not used later either
+    # what does not change the result leaves the key alone
+    assert checkpoint.run_key(dict(meta, git_commit="x", command=["y"])) == checkpoint.run_key(meta)
+
+
+def test_an_unreadable_checkpoint_starts_over(tmp_path):
+    out = str(tmp_path / "run")
+    path = checkpoint.path_for(out)
+    with open(path, "wb") as f:
+        f.write(b"not a pickle")
+    assert checkpoint.Keeper(out, {"scene": "x"}).load() is None
+    assert not os.path.exists(path)
