@@ -46,6 +46,9 @@ def test_a_stopped_run_resumes_bit_for_bit(backend, tmp_path):
     assert not out.exists()                            # nothing that looks finished
     assert os.path.exists(checkpoint.path_for(str(out)))
     assert "step" in checkpoint.describe(str(out))
+    from wetlib.drivers import study            # a study's status shows the part-run row
+    state, why = study.run_state(str(out), {"backend": None}, backend)
+    assert state == "missing" and "checkpoint at t =" in why
     run_scene(_spec(), backend, str(out), progress=False)
     assert not os.path.exists(checkpoint.path_for(str(out)))   # removed once finished
     assert (out / "timeseries.csv").read_bytes() == (straight / "timeseries.csv").read_bytes()

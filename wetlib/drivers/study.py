@@ -178,8 +178,9 @@ def run_state(run_dir, row, backend):
     path = os.path.join(run_dir, "summary.json")
     if not os.path.exists(path):
         from ..run.checkpoint import describe
-        part = describe(run_dir)       # a row stopped part-way resumes from its checkpoint
-        return "missing", "no summary.json" + (f"; resumes from its {part}" if part else "")
+        part = describe(run_dir)       # a row stopped part-way: where its next run resumes
+        return "missing", "no summary.json" + (
+            f"; {part}, where the next run resumes (same code and versions)" if part else "")
     try:
         with open(path) as f:
             s = json.load(f)

@@ -243,7 +243,8 @@ def simulate(spec: SceneSpec, be, on_row=None, label=None, keeper=None, extra=No
         be.restore(saved["engine"])
         rows, first, before, stepping = (saved["rows"], saved["next_row"], saved["loop_s"],
                                          saved["stepping_s"])
-        extra.update(saved["extra"])
+        if extra is not None:
+            extra.update(saved["extra"])
         keeper.segments = saved["segments"] + [{"step": be.step_count, "git_commit": git_commit()}]
     else:
         rows, first, before, stepping = [row_measures(spec, be)], 1, 0.0, 0.0
