@@ -105,7 +105,7 @@ class Keeper:
 
 
 def describe(out_dir):
-    """'row R, t = T s' for a run directory's checkpoint, or None (for a study's status)."""
+    """'checkpoint at t = T s (step N)' for a run directory, or None (for a study's status)."""
     path = path_for(out_dir)
     if not os.path.exists(path):
         return None
