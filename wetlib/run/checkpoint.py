@@ -62,6 +62,7 @@ class Keeper:
     def __init__(self, out_dir, meta, every_s=EVERY_S, stream=None):
         self.path = path_for(out_dir)
         self.key = run_key(meta)
+        self.commit = meta.get("git_commit")     # this stretch's, for params.json's segments
         self.every_s = every_s
         self.stream = stream or sys.stderr
         self.last_save = time.perf_counter()

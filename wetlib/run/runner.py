@@ -245,11 +245,11 @@ def simulate(spec: SceneSpec, be, on_row=None, label=None, keeper=None, extra=No
                                          saved["stepping_s"])
         if extra is not None:
             extra.update(saved["extra"])
-        keeper.segments = saved["segments"] + [{"step": be.step_count, "git_commit": git_commit()}]
+        keeper.segments = saved["segments"] + [{"step": be.step_count, "git_commit": keeper.commit}]
     else:
         rows, first, before, stepping = [row_measures(spec, be)], 1, 0.0, 0.0
         if keeper:
-            keeper.segments = [{"step": 0, "git_commit": git_commit()}]
+            keeper.segments = [{"step": 0, "git_commit": keeper.commit}]
     guard = EnergyGuard(spec, be, rows[0])
     if saved:
         guard.P_wall_max = saved["P_wall_max"]
