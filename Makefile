@@ -107,7 +107,7 @@ endif
 $(SDIR)/$(1)/.row-%: | $(STAMP)
 	@mkdir -p $(SDIR)/$(1)
 	@echo "study $(1): row $$* (BACKEND=$(BACKEND) unless the row pins one) -> $(SDIR)/$(1)/$$*.log"
-	@$(PY) -m wetlib.drivers.study run $(1) $$* --backend $(BACKEND) --threads $(THREADS) $(QFLAG) > $(SDIR)/$(1)/$$*.log 2>&1 \
+	@$(PY) -m wetlib.drivers.study run $(1) $$* --backend $(BACKEND) --threads $(THREADS) $(QFLAG) >> $(SDIR)/$(1)/$$*.log 2>&1 \
 	  || { echo "study $(1): row $$* FAILED, end of its log:"; tail -n 15 $(SDIR)/$(1)/$$*.log; exit 1; }
 study-$(1): $$(patsubst %,$(SDIR)/$(1)/.row-%,$$($(1)_TODO))
 	$(PY) -m wetlib.drivers.study figure $(1) $(QFLAG)

@@ -80,3 +80,30 @@ def test_an_unreadable_checkpoint_starts_over(tmp_path):
         f.write(b"not a pickle")
     assert checkpoint.Keeper(out, {"scene": "x"}).load() is None
     assert not os.path.exists(path)
+
+
+def test_a_rows_log_keeps_every_stretch(tmp_path, monkeypatch):
+    """A resumed row is run again by the same command; its log must keep the earlier stretch
+    (its progress, its "stopping at row" line), so make and Slurm append to it. The row here
+    is one its scene refuses (one grain): each run writes its header and its error at once."""
+    import subprocess
+    from wetlib.drivers import slurm, study
+    tables = tmp_path / "tables"
+    tables.mkdir()
+    (tables / "impact.csv").write_text("id,gamma_s,eta,speed,n,backend_override\n"
+                                       "bad_v1,0,0,1.0,1,\n")
+    monkeypatch.setenv("WETLIB_STUDY_TABLES", str(tables))
+    monkeypatch.setenv("WETLIB_RESULTS", str(tmp_path / "results"))
+    os.makedirs(study.out_dir("impact", True))
+    cmd = slurm._row_command("impact", "reference", 1, True)     # what each Slurm job runs
+    for _ in range(2):
+        r = subprocess.run(["sh", "-c", cmd], env=dict(os.environ, ROW="bad_v1"), cwd=study.ROOT,
+                           timeout=300)
+        assert r.returncode not in (0, 75)                       # refused, not skipped as busy
+    log = open(os.path.join(study.out_dir("impact", True), "bad_v1.log")).read()
+    assert log.startswith("== study impact: row bad_v1 on reference")
+    assert log.count("== study impact: row bad_v1") == 2 and log.count("n = 1 is outside") == 2
+    # make runs the same command: its recipe appends too
+    r = subprocess.run(["make", "-n", "results/studies_quick/impact/.row-bad_v1", "QUICK=1"],
+                       cwd=study.ROOT, capture_output=True, text=True, timeout=300)
+    assert ">> results/studies_quick/impact/bad_v1.log 2>&1" in r.stdout, r.stdout + r.stderr

@@ -67,9 +67,10 @@ def _row_command(name, backend, threads, quick):
     log = os.path.join(base, "$ROW.log")
     run = (f"{PY} -m wetlib.drivers.study run {name} $ROW --backend {backend} --threads {threads}"
            f"{' --quick' if quick else ''}")
-    # the lock: one run of a row at a time, whoever started it; busy -> exit 75, log untouched
+    # the lock: one run of a row at a time, whoever started it; busy -> exit 75, log untouched.
+    # The log is appended to: a resumed row keeps the lines of its earlier stretches.
     return (f'flock -n -E 75 {shlex.quote(base)}/"$ROW".lock '
-            f'sh -c {shlex.quote(run + " > " + log + " 2>&1")}')
+            f'sh -c {shlex.quote(run + " >> " + log + " 2>&1")}')
 
 
 def script(name, quick, backend, threads, groups, partition=None, account=None):
@@ -151,9 +152,8 @@ def slurm_state(name, rid, row, backend, quick, queue):
 def _refused(name, rid, quick, exc):
     """A row whose scene refuses its arguments: its log holds the message, its marker no job."""
     log = os.path.join(study.out_dir(name, quick), f"{rid}.log")
-    with open(log + ".tmp", "w") as f:
+    with open(log, "a") as f:          # appended: the lines of earlier stretches stay
         f.write(f"error: {exc}\n")
-    os.replace(log + ".tmp", log)
     write_json(_marker(name, rid, quick), {"job": "not-submitted", "submitted": time.time()})
 
 

@@ -241,7 +241,14 @@ def row_params(row, backend):
 
 def run(name, rid, backend, quick):
     """Run one row from the table itself (not from a file that make's times could outdate)."""
+    import time
+    from ..run.runner import git_commit
     row = read_rows(name, quick)[rid]
+    # make and Slurm append to the row's log, so that a resumed row keeps every stretch's
+    # lines; this header is where each stretch begins
+    print(f"== study {name}: row {rid} on {row['backend'] or backend}, "
+          f"{time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime())} UTC, commit {git_commit()}",
+          file=sys.stderr, flush=True)
     run_row(row, backend, os.path.join(out_dir(name, quick), rid),
             {"study": name, "row": rid, "quick": quick})
 
