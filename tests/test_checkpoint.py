@@ -107,3 +107,19 @@ def test_a_rows_log_keeps_every_stretch(tmp_path, monkeypatch):
     r = subprocess.run(["make", "-n", "results/studies_quick/impact/.row-bad_v1", "QUICK=1"],
                        cwd=study.ROOT, capture_output=True, text=True, timeout=300)
     assert ">> results/studies_quick/impact/bad_v1.log 2>&1" in r.stdout, r.stdout + r.stderr
+
+
+def test_the_key_follows_the_code_that_steps_a_run_not_the_drivers(tmp_path, monkeypatch):
+    import shutil
+    pkg = tmp_path / "wetlib"
+    shutil.copytree(checkpoint.PACKAGE, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(checkpoint, "PACKAGE", str(pkg))
+    before = checkpoint.source_digest()
+    with open(pkg / "drivers" / "study.py", "a") as f:       # a figure or Slurm edit
+        f.write("\n# edited\n")
+    with open(pkg / "cli.py", "a") as f:
+        f.write("\n# edited\n")
+    assert checkpoint.source_digest() == before
+    with open(pkg / "engines" / "fast_kernels.py", "a") as f:  # any edit of the stepping code
+        f.write("\n# edited\n")
+    assert checkpoint.source_digest() != before

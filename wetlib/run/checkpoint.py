@@ -11,7 +11,8 @@ checkpoint was taken: a test holds a run interrupted and resumed equal to one ru
 
 A checkpoint is used only by the same run: its key is a digest of the parameters, the scene,
 the engine, the versions (numpy, numba, the CPU's SIMD set: they fix the last bits) and the
-source of wetlib itself. Anything else starts over, and says why.
+source of the wetlib code that steps and measures a run (not the drivers: see SOURCE_NOT_IN_KEY).
+Anything else starts over, and says why.
 """
 from __future__ import annotations
 
@@ -26,6 +27,10 @@ PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EVERY_S = 600.0          # wall seconds between checkpoints: at most 10 minutes of a row lost
 # what a run's params.json records that does not change its result
 NOT_IN_KEY = ("git_commit", "command", "host")
+# wetlib's source that cannot change a run once its parameters are fixed (those are in the
+# key): the command line and the drivers (studies, figures, Slurm, bench). Rows run for hours
+# across sessions, and these are the files edited most between them.
+SOURCE_NOT_IN_KEY = ("drivers", "cli.py", "__main__.py")
 
 
 def path_for(out_dir) -> str:
@@ -34,11 +39,15 @@ def path_for(out_dir) -> str:
 
 
 def source_digest() -> str:
-    """A digest of wetlib's Python source: a run resumed on other code is not one run."""
+    """A digest of the wetlib source that steps and measures a run: a run resumed on other
+    code is not one run."""
     h = hashlib.sha1()
     for folder, dirs, files in os.walk(PACKAGE):
-        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
-        for name in sorted(f for f in files if f.endswith(".py")):
+        top = folder == PACKAGE
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__"
+                         and not (top and d in SOURCE_NOT_IN_KEY))
+        for name in sorted(f for f in files if f.endswith(".py")
+                           and not (top and f in SOURCE_NOT_IN_KEY)):
             path = os.path.join(folder, name)
             h.update(os.path.relpath(path, PACKAGE).encode())
             with open(path, "rb") as f:
