@@ -23,7 +23,7 @@ help:
 	@echo "make -j2 workprecision / make stability - error against run time; stiff and extreme cases"
 	@echo "make setup  - install YADE and the Python packages from Debian (idempotent)"
 	@echo "make -j2 study-compression|study-impact|study-collapse|study-strength [QUICK=1] [BACKEND=fast|yade|reference] [THREADS=n]"
-	@echo "make threshold [QUICK=1] [THRESHOLD_SEEDS='0 1 2'] - the wet column's cohesive threshold (bisection, per packing); make -j2 studies - all of them"
+	@echo "make threshold [QUICK=1] [THRESHOLD_SEEDS='0 1 2'] [THRESHOLD_TOL=0.05] - the wet column's cohesive threshold (bisection, per packing); make -j2 studies - all of them"
 	@echo "make slurm-compression|slurm-impact|slurm-collapse [QUICK=1] [PARTITION=p] [ACCOUNT=a] [DRY_RUN=1] - the same rows on Slurm"
 
 # Idempotent: installs only what dpkg does not already report as installed.
@@ -119,11 +119,12 @@ studies: $(addprefix study-,$(STUDIES))
 	$(MAKE) threshold
 
 # the wet column's cohesive threshold, bisected in gamma_s on each packing (seed) of
-# THRESHOLD_SEEDS (resumes: a probe that ran is read back)
+# THRESHOLD_SEEDS (resumes: a probe that ran is read back); THRESHOLD_TOL=t: to +-t in H0 / l_c
+# (default: the driver's, +-5 % at study size, +-10 % at QUICK)
 THRESHOLD_SEEDS ?= 0 1 2
 threshold: | $(STAMP)
 	@for s in $(THRESHOLD_SEEDS); do \
-	  $(PY) -m wetlib.drivers.threshold run $(QFLAG) --seed $$s --backend $(BACKEND) --threads $(THREADS) || exit 1; \
+	  $(PY) -m wetlib.drivers.threshold run $(QFLAG) --seed $$s $(if $(THRESHOLD_TOL),--tolerance $(THRESHOLD_TOL),) --backend $(BACKEND) --threads $(THREADS) || exit 1; \
 	done
 
 # On a Slurm cluster: the rows not done as job arrays (python3 -m wetlib.drivers.study submit; README,

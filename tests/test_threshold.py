@@ -31,8 +31,33 @@ def test_bisection_brackets_the_threshold_to_ten_percent(monkeypatch):
     # H0 / l_c falls as gamma_s grows: the low end is the standing column's
     x = 0.03 / (5 * 1e-3 * G_STAR / 0.01)
     assert res["H0_over_l_c_low"] <= x < res["H0_over_l_c_high"]
-    assert res["half_width"] <= threshold.TOLERANCE
+    assert res["half_width"] <= threshold.TOLERANCES[True]
     assert [p["gamma_s"] for p in probes] == sorted(calls)
+
+
+def test_tolerance_sets_the_number_of_probes_and_defaults_by_size(monkeypatch):
+    """At study size the bisection narrows to +-5 %: from the collapse rows' 0.025-0.05 N/m it
+    probes 0.0354, 0.042 and then 0.0459, one probe more than +-10 % needs. At QUICK it stops
+    at +-10 %; --tolerance overrides; a tolerance outside (0, 1) is refused before any probe."""
+    calls = []
+    monkeypatch.setattr(threshold, "probe", fake_probe(calls, g_star=0.048))
+    probes, res = threshold.bisect("fast", False)                  # study size, its default
+    assert calls == pytest.approx([0.025, 0.05, 0.025 * 2 ** 0.5, 0.025 * 2 ** 0.75,
+                                   0.025 * 2 ** 0.875])
+    assert res["tolerance"] == 0.05 and res["half_width"] <= 0.05
+    assert (res["gamma_collapses"], res["gamma_stands"]) == (calls[-1], 0.05)
+    for tol, given in ((0.1, None), (0.05, 0.05)):                 # QUICK: default, override
+        calls.clear()
+        monkeypatch.setattr(threshold, "probe", fake_probe(calls))
+        probes, res = threshold.bisect("fast", True, bracket=(0.01, 0.025), tol=given)
+        assert len(calls) == 2 + math.ceil(math.log2(math.log(2.5) / (2 * math.log(1 + tol))))
+        assert res["gamma_stands"] / res["gamma_collapses"] <= (1 + tol) ** 2
+        assert res["half_width"] <= tol and res["tolerance"] == tol
+    calls.clear()
+    for bad in (0.0, 1.0, -0.1, float("nan")):
+        with pytest.raises(Exception, match="tolerance"):
+            threshold.bisect("fast", True, bracket=(0.01, 0.025), tol=bad)
+    assert calls == []
 
 
 def test_bracket_that_does_not_hold_is_refused(monkeypatch):

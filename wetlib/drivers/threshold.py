@@ -1,7 +1,8 @@
 """The cohesive threshold of the wet column: where a column of aspect ratio 2 stops
 collapsing, bisected in gamma_s and reported as H0 / l_c.
 
-    python3 -m wetlib.drivers.threshold run [--quick] [--seed S] [--bracket LO HI] [--backend B] [--threads N]
+    python3 -m wetlib.drivers.threshold run [--quick] [--seed S] [--bracket LO HI]
+                                            [--tolerance T] [--backend B] [--threads N]
     python3 -m wetlib.drivers.threshold figure
 
 l_c = sigma_R / (rho phi g) is the height at which Rumpf's tensile strength sigma_R =
@@ -34,7 +35,10 @@ COLLAPSE_RUNOUT = 0.1
 ASPECT = 2.0
 # gamma_s brackets (collapses, stands) from the collapse study's rows at each size
 BRACKETS = {True: (0.01, 0.025), False: (0.025, 0.05)}
-TOLERANCE = 0.1          # the threshold's H0 / l_c to +-10 %: gamma_hi / gamma_lo <= 1.1^2
+# the threshold's H0 / l_c to +-tol (gamma_hi / gamma_lo <= (1 + tol)^2), per size: what
+# limits it. 200-grain packings spread it by 17 %, so +-10 % is enough; at 3000 grains the
+# packings agree within the +-10 % bracket, so the bracket is what is narrowed, to +-5 %
+TOLERANCES = {True: 0.1, False: 0.05}
 
 
 def probe_row(gamma_s, quick, seed=0):
@@ -92,14 +96,18 @@ def probe(gamma_s, backend, quick, seed=0):
             "final_E_k_deposit_over_Ep0": s.get("final_E_k_deposit_over_Ep0"), "wall_s": s["wall_s"]}
 
 
-def bisect(backend, quick, bracket=None, tol=TOLERANCE, seed=0):
+def bisect(backend, quick, bracket=None, tol=None, seed=0):
     """Geometric bisection in gamma_s until the bracket's H0 / l_c is known to +-tol; the
     probes (bracket ends first) and the threshold."""
     lo, hi = bracket or BRACKETS[quick]
+    tol = TOLERANCES[quick] if tol is None else tol
     if not 0 < lo < hi:
         raise ParameterError(f"bracket = {lo!r}, {hi!r}: need 0 < gamma_collapses < gamma_stands")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ParameterError(f"seed = {seed!r}: a whole number >= 0 is required")
+    if not 0 < tol < 1:
+        raise ParameterError(f"tolerance = {tol!r}: need 0 < tolerance < 1 (the threshold's "
+                             "relative half-width; 0.1 is +-10 %)")
     probes = [probe(lo, backend, quick, seed), probe(hi, backend, quick, seed)]
     if not probes[0]["collapsed"] or probes[1]["collapsed"]:
         raise RuntimeError(f"the bracket does not hold: gamma_s = {lo:g} N/m "
@@ -117,7 +125,7 @@ def bisect(backend, quick, bracket=None, tol=TOLERANCE, seed=0):
               "gamma_collapses": lo, "gamma_stands": hi, "H0_over_l_c_low": x_lo,
               "H0_over_l_c_high": x_hi, "H0_over_l_c": math.sqrt(x_lo * x_hi),
               "half_width": 0.5 * (x_hi - x_lo) / math.sqrt(x_lo * x_hi),
-              "collapse_runout": COLLAPSE_RUNOUT}
+              "collapse_runout": COLLAPSE_RUNOUT, "tolerance": tol}
     return sorted(probes, key=lambda p: p["gamma_s"]), result
 
 
@@ -238,13 +246,17 @@ def main(argv=None):
     ap.add_argument("--bracket", type=float, nargs=2, metavar=("COLLAPSES", "STANDS"),
                     help="gamma_s (N/m) where the column collapses and where it stands "
                          "(default: from the collapse study's rows at this size)")
+    ap.add_argument("--tolerance", type=float, default=None,
+                    help=f"bisect until H0 / l_c is known to +-TOLERANCE (default "
+                         f"{TOLERANCES[False]} at study size, {TOLERANCES[True]} at QUICK; each "
+                         "halving costs one more probe, about an hour at study size)")
     a = ap.parse_args(argv)
 
     def command():
         if a.cmd == "run":
             from ..cli import set_threads
             set_threads(a.backend, a.threads)
-            probes, result = bisect(a.backend, a.quick, a.bracket, seed=a.seed)
+            probes, result = bisect(a.backend, a.quick, a.bracket, tol=a.tolerance, seed=a.seed)
             write(probes, result, a.quick)
             print(f"threshold ({result['n']} grains, packing {a.seed}): H0/l_c = {result['H0_over_l_c']:.3f} "
                   f"+- {100 * result['half_width']:.1f} %, between gamma_s = "
