@@ -37,7 +37,7 @@ ASPECT = 2.0
 BRACKETS = {True: (0.01, 0.025), False: (0.025, 0.05)}
 # the threshold's H0 / l_c to +-tol (gamma_hi / gamma_lo <= (1 + tol)^2), per size: what
 # limits it. 200-grain packings spread it by 17 %, so +-10 % is enough; at 3000 grains the
-# packings agree within the +-10 % bracket, so the bracket is what is narrowed, to +-5 %
+# packings agree within the +-9 % bracket, so the bracket is what is narrowed, to +-5 %
 TOLERANCES = {True: 0.1, False: 0.05}
 
 
