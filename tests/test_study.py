@@ -190,6 +190,33 @@ def test_ensemble_tabulates_several_measures_of_the_named_rows_only(tmp_path):
     assert abs(df.rel_spread[0] - (0.02 / 2 ** 0.5) / 0.03) < 1e-12   # of the first measure
 
 
+def test_ensemble_against_viscosity_keeps_each_eta_apart(tmp_path):
+    """The viscosity sweep: one group per eta (an empty eta cell is the default liquid's),
+    sorted by eta, in its own table; the surface-tension sweep's rows stay out."""
+    import pandas as pd
+    from wetlib.drivers import study
+    from wetlib.physics.params import Liquid
+
+    def run(runout, eta=None, seed=0, gamma_s=0.01):
+        liq = {"gamma_s": gamma_s} | ({"eta": eta} if eta is not None else {})
+        return {"row": {"liquid": liq, "scene_kwargs": {"aspect": 2.0} | ({"seed": seed} if seed else {}),
+                        "backend": None},
+                "summary": {"final_runout": runout, "row_stamp": {"model_version": "2"}},
+                "meta": {"backend": "fast"}}
+    runs = {"g010_a2": run(2.2), "g010_a2_s1": run(2.1, seed=1),
+            "g010_a2_eta1": run(1.4, 1.0), "g010_a2_eta1_s1": run(1.2, 1.0, 1),
+            "g010_a2_eta01": run(2.0, 0.1), "g010_a2_eta01_s1": run(1.8, 0.1, 1),
+            "g050_a2": run(0.0, gamma_s=0.05), "g050_a2_s1": run(0.0, seed=1, gamma_s=0.05)}
+    study._ensemble(str(tmp_path), "collapse", runs, "final_runout", "runout (-)", "t",
+                    ids=["g010_a2", "g010_a2_eta01", "g010_a2_eta1"], x="eta", stem="collapse_viscosity")
+    df = pd.read_csv(tmp_path / "collapse_viscosity.csv")
+    assert list(df.eta) == [Liquid().eta, 0.1, 1.0] and set(df.gamma_s) == {0.01}
+    assert list(df.rows) == ["g010_a2 g010_a2_s1", "g010_a2_eta01 g010_a2_eta01_s1",
+                             "g010_a2_eta1 g010_a2_eta1_s1"]
+    assert abs(df.final_runout_mean[2] - 1.3) < 1e-12
+    assert (tmp_path / "collapse_viscosity.png").exists() and not (tmp_path / "collapse_ensemble.csv").exists()
+
+
 def test_no_runout_exponent_from_the_seeds_of_one_aspect_ratio():
     """Three packings at a = 3 scatter in measured a (2.94-2.97): no slope through them."""
     from wetlib.drivers.study import exponent_fit

@@ -333,10 +333,11 @@ def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time
     _save(fig, os.path.join(base, fname))   # atomic: temporary name, then rename
 
 
-def _seed_bands(base, fname, runs, ids, col, ylabel, title):
+def _seed_bands(base, fname, runs, ids, col, ylabel, title, label=None):
     """One curve per row of `ids` and its seed twins (<id>_s1, <id>_s2, ...): the mean over
     the packings, over a band from their lowest to their highest, each curve over E_p0. A run
-    that stopped at rest counts until it stopped (its E_k is below 1e-5 E_p0 from there)."""
+    that stopped at rest counts until it stopped (its E_k is below 1e-5 E_p0 from there).
+    label(run) names a curve (default: the row's liquid)."""
     import numpy as np
     if not ids:
         return
@@ -351,7 +352,8 @@ def _seed_bands(base, fname, runs, ids, col, ylabel, title):
         y = np.full((len(group), len(t)), np.nan)
         for i, c in enumerate(curves):
             y[i, :len(c)] = c
-        lab = f"{_liquid_label(runs[rid]['row']['liquid'])} ({_engine_label(runs[rid])})"
+        what = label(runs[rid]) if label else _liquid_label(runs[rid]["row"]["liquid"])
+        lab = f"{what} ({_engine_label(runs[rid])})"
         mean = np.nanmean(y, axis=0)
         ax.plot(t, mean, color=f"C{k}", lw=1.2,
                 label=f"{lab}: mean of {len(group)} packings" if len(group) > 1 else f"{lab}: one packing")
@@ -493,12 +495,16 @@ def collapse_figures(base, name, quick, runs):
                                  "peak_E_cz_over_Ep0"),
               "runout (L_inf - L0) / L0 (-), 99th-percentile front",
               "column a = 2: runout over packings (seeds)", ids=ids)
-    _curves(base, "collapse_viscosity_Ecx.png", runs,
-            [r for r in ("g010_a2", "g010_a2_eta01", "g010_a2_eta1") if r in gam], "E_cx",
-            "E_cx / E_p0 (-)", "collapse with gamma_s = 0.01 N/m: liquid viscosity",
-            xscale=1, xlabel="time (s)", norm=ep0,
-            label=lambda r: f"eta = {Liquid(**r['row']['liquid']).eta:g} Pa s "
-                            f"({r['meta']['backend']})")
+    # the viscosity sweep at 0.01 N/m: E_cx over packings, and the runout against eta
+    viscous = [r for r in ("g010_a2", "g010_a2_eta01", "g010_a2_eta1") if r in gam]
+    _seed_bands(base, "collapse_viscosity_Ecx.png", runs, viscous, "E_cx", "E_cx / E_p0 (-)",
+                "collapse with gamma_s = 0.01 N/m: liquid viscosity",
+                label=lambda r: f"eta = {Liquid(**r['row']['liquid']).eta:g} Pa s")
+    _ensemble(base, name, runs, ("final_runout", "peak_E_cx_over_Ep0", "final_height_over_H0",
+                                 "final_E_k_over_Ep0"),      # E_k: still creeping at the cap?
+              "runout (L_inf - L0) / L0 (-), 99th-percentile front",
+              "column a = 2, gamma_s = 0.01 N/m: runout against viscosity", ids=viscous,
+              x="eta", stem="collapse_viscosity")
     comparison = lube_comparison(runs)       # once: every runout figure and the table use it
     _lube_plot(base, comparison, runs.get("dry_a2"))
     _runout_fronts_plot(base, comparison)
@@ -621,14 +627,22 @@ FIGURES = {"compression": compression_figures, "impact": impact_figures,
            "collapse": collapse_figures, "strength": strength_figures}
 
 
-def _ensemble(base, name, runs, measures, ylabel, title, ids=None):
+_ENSEMBLE_AXES = {"gamma_s": ("surface tension gamma_s (N/m)", "linear"),
+                  "eta": ("liquid viscosity eta (Pa s)", "log")}
+
+
+def _ensemble(base, name, runs, measures, ylabel, title, ids=None, x="gamma_s", stem=None):
     """Rows that differ by their packing's seed only (same liquid, same scene arguments, the
     study's engine): the mean, spread and range of each summary measure in `measures`, as a
-    table (<name>_ensemble.csv), and the first against gamma_s with error bars (one standard
-    deviation). `ids`, where given, names the rows whose seed twins (<id>_s1, ...) are grouped;
-    other rows (a study's other sweeps) stay out."""
+    table (<stem>.csv, default <name>_ensemble), and the first against the liquid's `x`
+    (gamma_s or eta) with error bars (one standard deviation). `ids`, where given, names the
+    rows whose seed twins (<id>_s1, ...) are grouped; other rows (a study's other sweeps) stay
+    out."""
     import numpy as np
     import pandas as pd
+    from ..physics.params import Liquid
+    stem = stem or f"{name}_ensemble"
+    xlabel, xscale = _ENSEMBLE_AXES[x]
     measures = (measures,) if isinstance(measures, str) else tuple(measures)
     measure = measures[0]                 # the one drawn, and the one rel_spread is of
     groups = {}
@@ -648,7 +662,8 @@ def _ensemble(base, name, runs, measures, ylabel, title, ids=None):
         if len(members) < 2:
             continue
         liq = runs[members[0]]["row"]["liquid"]
-        row = {"gamma_s": liq.get("gamma_s", 0.072), "liquid": _liquid_label(liq),
+        full = Liquid(**liq)            # an empty cell is the default liquid's value
+        row = {"gamma_s": full.gamma_s, "eta": full.eta, "liquid": _liquid_label(liq),
                "rows": " ".join(members), "n_packings": len(members)}
         for m in measures:
             y = np.array([runs[r]["summary"][m] for r in members])
@@ -659,18 +674,19 @@ def _ensemble(base, name, runs, measures, ylabel, title, ids=None):
         rows.append(row)
     if not rows:
         return
-    df = pd.DataFrame(rows).sort_values("gamma_s")
-    write_table(df, os.path.join(base, f"{name}_ensemble.csv"))
+    df = pd.DataFrame(rows).sort_values(x)
+    write_table(df, os.path.join(base, f"{stem}.csv"))
     from ..run.plots import plt
     fig, ax = plt.subplots(figsize=(5, 4))
     lo, hi = int(df["n_packings"].min()), int(df["n_packings"].max())
-    ax.errorbar(df["gamma_s"], df[f"{measure}_mean"], yerr=df[f"{measure}_std"], fmt="o-", capsize=4,
+    ax.errorbar(df[x], df[f"{measure}_mean"], yerr=df[f"{measure}_std"], fmt="o-", capsize=4,
                 label=f"mean +- 1 std over {lo if lo == hi else f'{lo}-{hi}'} packings (seeds)")
-    ax.set_xlabel("surface tension gamma_s (N/m)")
+    ax.set_xscale(xscale)
+    ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7)
-    _save(fig, os.path.join(base, f"{name}_ensemble.png"))
+    _save(fig, os.path.join(base, f"{stem}.png"))
 
 
 def _rumpf_plot(base, runs, ids, dry_peak):
