@@ -193,16 +193,25 @@ def test_ensemble_tabulates_several_measures_of_the_named_rows_only(tmp_path):
 def test_ensemble_against_viscosity_keeps_each_eta_apart(tmp_path):
     """The viscosity sweep: one group per eta (an empty eta cell is the default liquid's),
     sorted by eta, in its own table; the surface-tension sweep's rows stay out."""
+    import numpy as np
     import pandas as pd
     from wetlib.drivers import study
     from wetlib.physics.params import Liquid
 
     def run(runout, eta=None, seed=0, gamma_s=0.01):
         liq = {"gamma_s": gamma_s} | ({"eta": eta} if eta is not None else {})
+        # the runout's last 0.2 s: flat at 0.1 Pa s; 0.05 s before the end (inside the last
+        # sqrt(H0/g) = 0.1 s) it stepped up by 5 % at 1 Pa s (the cap) and at 1 mPa s, whose
+        # runs then stopped at rest (final: that step was their coming to rest)
+        t = np.linspace(0.3, 0.5, 21)
+        at_rest = eta is None
+        grown = np.where((eta != 0.1) & (t < 0.45), 0.95 * runout, runout)
         return {"row": {"liquid": liq, "scene_kwargs": {"aspect": 2.0} | ({"seed": seed} if seed else {}),
                         "backend": None},
-                "summary": {"final_runout": runout, "row_stamp": {"model_version": "2"}},
-                "meta": {"backend": "fast"}}
+                "summary": {"final_runout": runout, "stopped_at_rest": at_rest,
+                            "row_stamp": {"model_version": "2"}},
+                "meta": {"backend": "fast", "derived": {"scene": {"H0": 9.81 * 0.1 ** 2}}},
+                "ts": pd.DataFrame({"time": t, "runout": grown})}
     runs = {"g010_a2": run(2.2), "g010_a2_s1": run(2.1, seed=1),
             "g010_a2_eta1": run(1.4, 1.0), "g010_a2_eta1_s1": run(1.2, 1.0, 1),
             "g010_a2_eta01": run(2.0, 0.1), "g010_a2_eta01_s1": run(1.8, 0.1, 1),
@@ -214,6 +223,8 @@ def test_ensemble_against_viscosity_keeps_each_eta_apart(tmp_path):
     assert list(df.rows) == ["g010_a2 g010_a2_s1", "g010_a2_eta01 g010_a2_eta01_s1",
                              "g010_a2_eta1 g010_a2_eta1_s1"]
     assert abs(df.final_runout_mean[2] - 1.3) < 1e-12
+    # the 1 Pa s runout moved 5 % of its end value within the last sqrt(H0/g) at its cap
+    assert abs(df.max_runout_drift_at_cap[2] - 0.05) < 1e-12 and list(df.max_runout_drift_at_cap[:2]) == [0, 0]
     assert (tmp_path / "collapse_viscosity.png").exists() and not (tmp_path / "collapse_ensemble.csv").exists()
 
 

@@ -671,6 +671,12 @@ def _ensemble(base, name, runs, measures, ylabel, title, ids=None, x="gamma_s", 
                         f"{m}_max": y.max()})
         mean, std = row[f"{measure}_mean"], row[f"{measure}_std"]
         row["rel_spread"] = std / abs(mean) if mean else np.nan    # of the first measure
+        # a runout still growing when the run met its cap is a lower bound: by how much, at the
+        # most (a run stopped at rest is final; its last sqrt(H0/g) is its coming to rest)
+        if all("runout" in runs[r].get("ts", {}) for r in members):
+            row["max_runout_drift_at_cap"] = max(
+                (_runout_drift(runs[r]) for r in members if not runs[r]["summary"].get("stopped_at_rest")),
+                default=0.0)
         rows.append(row)
     if not rows:
         return
@@ -681,6 +687,12 @@ def _ensemble(base, name, runs, measures, ylabel, title, ids=None, x="gamma_s", 
     lo, hi = int(df["n_packings"].min()), int(df["n_packings"].max())
     ax.errorbar(df[x], df[f"{measure}_mean"], yerr=df[f"{measure}_std"], fmt="o-", capsize=4,
                 label=f"mean +- 1 std over {lo if lo == hi else f'{lo}-{hi}'} packings (seeds)")
+    if measure == "final_runout" and "max_runout_drift_at_cap" in df:
+        moving = df[df["max_runout_drift_at_cap"] > RUNOUT_DRIFT_FINAL]
+        if len(moving):
+            ax.plot(moving[x], moving[f"{measure}_mean"], "^", ms=12, mfc="none", color="C3",
+                    label=f"still growing at the cap (> {100 * RUNOUT_DRIFT_FINAL:g} % over\n"
+                          "the last sqrt(H0/g)): a lower bound")
     ax.set_xscale(xscale)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
@@ -725,6 +737,9 @@ def _measured(r):
     for q in FRONT_PERCENTILES:
         out[f"runout_{q}"] = s.get(f"final_runout_{q}", s["final_runout"] if q == 99 else float("nan"))
     return out
+
+
+RUNOUT_DRIFT_FINAL = 0.01     # a capped run's runout moving less than this is final
 
 
 def _runout_drift(r):
