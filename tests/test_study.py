@@ -200,15 +200,15 @@ def test_ensemble_against_viscosity_keeps_each_eta_apart(tmp_path):
 
     def run(runout, eta=None, seed=0, gamma_s=0.01):
         liq = {"gamma_s": gamma_s} | ({"eta": eta} if eta is not None else {})
-        # the runout's last 0.2 s: flat at 0.1 Pa s; 0.05 s before the end (inside the last
-        # sqrt(H0/g) = 0.1 s) it stepped up by 5 % at 1 Pa s (the cap) and at 1 mPa s, whose
-        # runs then stopped at rest (final: that step was their coming to rest)
+        # 0.05 s before the end (inside the last sqrt(H0/g) = 0.1 s) every runout stepped up by
+        # 5 %. Final all the same: at 1 mPa s the runs then stopped at rest; at 0.1 Pa s they
+        # met their cap at rest (E_k below the rest threshold). At 1 Pa s still moving at the cap.
         t = np.linspace(0.3, 0.5, 21)
-        at_rest = eta is None
-        grown = np.where((eta != 0.1) & (t < 0.45), 0.95 * runout, runout)
+        grown = np.where(t < 0.45, 0.95 * runout, runout)
         return {"row": {"liquid": liq, "scene_kwargs": {"aspect": 2.0} | ({"seed": seed} if seed else {}),
                         "backend": None},
-                "summary": {"final_runout": runout, "stopped_at_rest": at_rest,
+                "summary": {"final_runout": runout, "stopped_at_rest": eta is None,
+                            "final_E_k_deposit_over_Ep0": 1e-9 if eta == 0.1 else 1e-4,
                             "row_stamp": {"model_version": "2"}},
                 "meta": {"backend": "fast", "derived": {"scene": {"H0": 9.81 * 0.1 ** 2}}},
                 "ts": pd.DataFrame({"time": t, "runout": grown})}

@@ -672,10 +672,11 @@ def _ensemble(base, name, runs, measures, ylabel, title, ids=None, x="gamma_s", 
         mean, std = row[f"{measure}_mean"], row[f"{measure}_std"]
         row["rel_spread"] = std / abs(mean) if mean else np.nan    # of the first measure
         # a runout still growing when the run met its cap is a lower bound: by how much, at the
-        # most (a run stopped at rest is final; its last sqrt(H0/g) is its coming to rest)
+        # most, over the runs still moving there (E_k above the column's rest threshold; a run
+        # stopped at rest is final, its last sqrt(H0/g) is its coming to rest)
         if all("runout" in runs[r].get("ts", {}) for r in members):
             row["max_runout_drift_at_cap"] = max(
-                (_runout_drift(runs[r]) for r in members if not runs[r]["summary"].get("stopped_at_rest")),
+                (_runout_drift(runs[r]) for r in members if _moving_at_cap(runs[r]["summary"])),
                 default=0.0)
         rows.append(row)
     if not rows:
@@ -740,6 +741,14 @@ def _measured(r):
 
 
 RUNOUT_DRIFT_FINAL = 0.01     # a capped run's runout moving less than this is final
+
+
+def _moving_at_cap(summary):
+    """A column run that met its time cap with its grains still moving (a viscous row, which
+    runs its whole time, can be at rest at its end all the same)."""
+    from ..scenes import REST_THRESHOLD
+    return (not summary.get("stopped_at_rest")
+            and summary.get("final_E_k_deposit_over_Ep0", math.inf) > REST_THRESHOLD)
 
 
 def _runout_drift(r):

@@ -174,10 +174,11 @@ def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e
 PREPARATIONS = ("settled", "wetted_at_release")
 REST_WINDOW = 0.5       # at rest over this many sqrt(H0 / g) before a run stops early
 REST_EARLIEST = 1.0     # and never before this many: at release every column is at rest
+REST_THRESHOLD = 1e-5   # at rest: E_k of the grains on the bed below this many E_p0
 
 
 def column(params: Params, n=600, seed=0, aspect=2.0, width_y=5e-3, duration=None,
-           output_dt=2e-4, duration_factor=12.0, preparation="settled", rest_threshold=1e-5):
+           output_dt=2e-4, duration_factor=12.0, preparation="settled", rest_threshold=REST_THRESHOLD):
     """Column collapse (paper 3.2): release of a column on a rough bed, periodic along y.
 
     preparation "settled": a wet column is wetted in its box and settles with both walls in
