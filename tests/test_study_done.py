@@ -78,7 +78,8 @@ def test_a_committed_row_re_run_reproduces_its_summary(tmp_path):
     params = Params(liquid=Liquid(**row["liquid"]), numerics=Numerics(**row["numerics"]))
     spec = scenes.SCENES[row["scene"]](params, **row["scene_kwargs"])
     new = run_scene(spec, be, str(tmp_path / "again"), progress=False)
-    timing = {"wall_s", "particle_steps_per_s", "row_hash", "row_stamp", "restamped"}
+    timing = {"wall_s", "particle_steps_per_s", "row_hash", "row_stamp", "restamped",
+              "energy_budget_version_why"}
     if made_on == float_platform():
         for k, v in committed.items():
             if k not in timing:
@@ -93,3 +94,31 @@ def test_a_committed_row_re_run_reproduces_its_summary(tmp_path):
             assert twice[k] == v, k
     for k in ("peak_sigma_zz", "plateau_sigma_zz"):
         assert abs(new[k] / committed[k] - 1) < 0.15, k
+
+
+def test_no_committed_row_has_a_budget_from_before_its_fix():
+    """Every committed summary with an energy budget carries the current accounting's
+    version (wetlib.ENERGY_BUDGET_VERSION): the nine dry-runout rows once reported budgets of
+    4e-9 to 3.6e-7 that the fixed bed's constant elastic energy had masked."""
+    from wetlib.drivers import budget_audit
+    from wetlib import ENERGY_BUDGET_VERSION
+    old = []
+    for d in budget_audit.summaries([os.path.join(ROOT, "results")]):
+        s = json.load(open(os.path.join(d, "summary.json")))
+        if "final_energy_budget_error" in s and s.get("energy_budget_version") != ENERGY_BUDGET_VERSION:
+            old.append(os.path.relpath(d, ROOT))
+    assert old == [], f"{len(old)} rows predate the budget's fix: {old}"
+
+
+def test_a_row_whose_budget_predates_the_fix_is_stale(tmp_path):
+    rows = study.read_rows("compression", True)
+    row, be = rows["g025"], study.DEFAULT_BACKEND
+    src = os.path.join(study.out_dir("compression", True), "g025")
+    d = tmp_path / "g025"
+    shutil.copytree(src, d)
+    assert study.run_state(str(d), row, be) == ("done", "")
+    s = json.load(open(d / "summary.json"))
+    s.pop("energy_budget_version")
+    (d / "summary.json").write_text(json.dumps(s))
+    state, why = study.run_state(str(d), row, be)
+    assert state == "stale" and "energy budget version 1 -> 2" in why

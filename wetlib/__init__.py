@@ -66,6 +66,14 @@ __version__ = "0.2.0"
 #    grains): every packing, so every run, changes at round-off level and then chaotically.
 MODEL_VERSION = "2"
 
+# The version of the energy budget's accounting, stamped on every summary that has one. A row
+# with an older stamp (or none) is stale: its budget field does not say what it seems to.
+# 2 (efe011a): a fixed grain against a wall is no pair. Before it, the column's bed grains,
+#    half inside the back wall, added a constant elastic energy to the budget's scale, which
+#    masked its error (1e-13 reported where it was 2e-4). Trajectories did not change, and
+#    scenes without fixed grains (compression, impact) computed the same budget before.
+ENERGY_BUDGET_VERSION = 2
+
 from .run.rundir import load_run  # noqa: E402,F401  (the one way to read a run back)
 
 

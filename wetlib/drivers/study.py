@@ -90,8 +90,9 @@ def run_state(run_dir, row, backend):
             s = json.load(f)
     except (OSError, ValueError) as exc:
         return "stale", f"unreadable summary.json ({exc})"
+    old_budget = budget_predates(s)
     if s.get("row_hash") == row_hash(row, be):
-        return "done", ""
+        return ("stale", old_budget) if old_budget else ("done", "")
     st = s.get("row_stamp")
     if not st:
         return "stale", "summary.json records no row hash (run before content stamps)"
@@ -109,7 +110,20 @@ def run_state(run_dir, row, backend):
                     why.append(f"{part}.{k} {a.get(k)!r} -> {b.get(k)!r}")
         elif a != b:
             why.append(f"{part} {a!r} -> {b!r}")
+    if old_budget:
+        why.append(old_budget)
     return "stale", "; ".join(why) or "row hash differs"
+
+
+def budget_predates(summary):
+    """Why a summary's energy budget cannot be trusted ('' where it can): it was computed
+    before the accounting's last fix (wetlib.ENERGY_BUDGET_VERSION)."""
+    from .. import ENERGY_BUDGET_VERSION
+    if "final_energy_budget_error" not in summary:
+        return ""
+    v = summary.get("energy_budget_version", 1)
+    return "" if v == ENERGY_BUDGET_VERSION else \
+        f"energy budget version {v} -> {ENERGY_BUDGET_VERSION} (its budget field predates the fix)"
 
 
 def todo(name, quick, backend, stale=False, stream=sys.stderr):

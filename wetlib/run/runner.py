@@ -467,7 +467,9 @@ def summarize(spec: SceneSpec, rows):
         if k in rows[-1]:
             out["final_" + k if not k.startswith("final") else k] = rows[-1][k]
     if "energy_budget_error" in rows[-1]:
+        from .. import ENERGY_BUDGET_VERSION
         out["max_energy_budget_error"] = float(max(r["energy_budget_error"] for r in rows))
+        out["energy_budget_version"] = ENERGY_BUDGET_VERSION
     if spec.summarize is not None:
         out.update(spec.summarize(spec, rows))
     return out
