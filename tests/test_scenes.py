@@ -77,7 +77,7 @@ def test_impact_stress_zero_before_touchdown_then_loaded(backend, tmp_path):
     # in free fall the contact push and the capillary pull balance: total ~ 0 beside the impact
     assert before["sigma_zz"].abs().max() < 0.05 * peak
     assert before["F_ground_z"].abs().max() == 0.0 and after["F_ground_z"].abs().max() > 0
-    assert "n_fragments" in ts and ts["n_fragments"].iloc[0] == 1
+    assert ts["n_clusters"].iloc[0] == 1 and ts["n_singles"].iloc[0] == 0
 
 
 def test_dry_aggregate_stops_bouncing_on_plane(tmp_path):

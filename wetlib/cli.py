@@ -51,7 +51,7 @@ SCENE_FLAGS = {
                     ("--gravity", "gravity", float, "m/s2", "gravity (off: Bond number ~17)"),
                     ("--ramp", "ramp", float, "-", "fraction of the run over which the plate accelerates")],
     "impact": [("--speed", "speed", float, "m/s", "initial downward speed"),
-               ("--duration", "duration", float, "s", "simulated time (default: fall + 2 D/v)")],
+               ("--duration", "duration", float, "s", "simulated time (default: until the fragments settle, at most fall + 8 D/v)")],
     "column": [("--aspect", "aspect", float, "-", "column aspect ratio H0/L0 aimed at"),
                ("--width-y", "width_y", float, "m", "periodic width along y"),
                ("--duration", "duration", float, "s", "simulated time (default: until at rest, "

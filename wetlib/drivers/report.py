@@ -21,7 +21,8 @@ from ..run import atomic
 REPORT = os.path.join(study.ROOT, "results", "REPORT.md")
 UNITS = {"peak_sigma_zz": "Pa", "plateau_sigma_zz": "Pa", "time_of_peak": "s",
          "final_runout": "L0", "final_height_over_H0": "-", "peak_E_cx_over_Ep0": "-",
-         "final_E_k_over_Ep0": "-", "final_largest_fragment": "share", "final_n_fragments": "-",
+         "final_E_k_over_Ep0": "-", "settled_largest_fragment": "share of the mass",
+         "settled_n_singles": "grains", "settled_n_clusters": "-",
          "bridges_ruptured": "-", "max_energy_budget_error": "-",
          "touchdown_spike_sigma_zz": "Pa", "hump_sigma_zz": "Pa", "hump_sigma_zz_half_window": "Pa",
          "hump_sigma_zz_twice_window": "Pa"}

@@ -271,7 +271,8 @@ def _table(base, name, runs, extra=None):
     keys = ["peak_sigma_zz", "plateau_sigma_zz", "time_to_failure", "bridges_initial",
             "bridges_final", "bridges_formed", "bridges_ruptured", "final_runout",
             "final_height_over_H0", "peak_E_cx_over_Ep0", "peak_E_cz_over_Ep0",
-            "final_E_k_over_Ep0", "final_n_off_bed", "final_n_fragments", "wall_s"]
+            "final_E_k_over_Ep0", "final_n_off_bed", "settled_n_clusters", "settled_n_singles",
+            "settled_largest_fragment", "fragments_settled", "final_time", "wall_s"]
     rows = []
     for rid, r in runs.items():
         rec = {"id": rid, "backend": r["meta"]["backend"], "model_version": _row_version(r),
@@ -475,7 +476,68 @@ def impact_figures(base, name, quick, runs):
                                  "peak_sigma_zz"),
               f"stress hump (Pa), {IMPACT_WINDOW_S * 1e3:g} ms trailing mean",
               "impact at 1 m/s: the stress hump over packings (seeds)")
+    _fragment_figure(base, runs)
     _table(base, name, runs, extra)
+
+
+FRAGMENT_MEASURES = ("settled_largest_fragment", "settled_n_singles", "settled_n_clusters")
+
+
+def _fragment_figure(base, runs):
+    """impact_fragments.png: the settled fragments against gamma_s (at 1 m/s) and against the
+    speed (water), the mean over packings with its min-max band and each run as a dot; the
+    numbers in impact_fragments.csv (singles as a share of the grains)."""
+    import numpy as np
+    import pandas as pd
+    from ..run.plots import _save, plt
+    from ..run.rundir import write_table
+    from ..physics.params import Liquid
+    groups = {}
+    for rid, r in runs.items():
+        if r["row"]["backend"] is not None or "settled_n_singles" not in r["summary"]:
+            continue
+        g, v = Liquid(**r["row"]["liquid"]).gamma_s, r["row"]["scene_kwargs"]["speed"]
+        groups.setdefault((g, v), []).append(dict(r, id=rid))
+    if not groups:
+        return
+    labels = {"settled_largest_fragment": "largest fragment (share of the mass)",
+              "settled_n_singles": "single grains (share of the grains)",
+              "settled_n_clusters": "clusters of 2 grains or more"}
+    fig, axes = plt.subplots(3, 2, figsize=(9, 8.5), sharey="row")
+    table = []
+    sweeps = ((0, "surface tension gamma_s (N/m), impact at 1 m/s", lambda g, v: v == 1.0, 0),
+              (1, "impact speed (m/s), water (0.072 N/m)", lambda g, v: g == 0.072, 1))
+    for col, xlabel, keep, xi in sweeps:
+        keys = sorted(k for k in groups if keep(*k))
+        for row, m in enumerate(FRAGMENT_MEASURES):
+            ax = axes[row, col]
+            x, mean, lo, hi = [], [], [], []
+            for k in keys:
+                y = np.array([r["summary"][m] / (r["meta"]["derived"]["scene"]["n_primary"]
+                                                 if m == "settled_n_singles" else 1.0)
+                              for r in groups[k]])
+                ax.plot(np.full(len(y), k[xi]), y, ".", color="0.5", ms=4)
+                x.append(k[xi]); mean.append(y.mean()); lo.append(y.min()); hi.append(y.max())
+                if col == 0 or k[0] != 0.072 or k[1] != 1.0:       # the shared point once
+                    table.append({"gamma_s": k[0], "speed": k[1], "measure": m,
+                                  "mean": y.mean(), "std": y.std(ddof=1) if len(y) > 1 else np.nan,
+                                  "min": y.min(), "max": y.max(), "n_packings": len(y),
+                                  "settled": sum(r["summary"]["fragments_settled"] for r in groups[k]),
+                                  "rows": " ".join(r["id"] for r in groups[k])})
+            line, = ax.plot(x, mean, "o-", label="mean over packings (band: min to max)")
+            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+            ax.set_ylabel(labels[m], fontsize=8)
+            if col == 1:
+                ax.set_xscale("log", base=2)
+            if row == 2:
+                ax.set_xlabel(xlabel)
+    axes[0, 0].legend(fontsize=7)
+    n = min(len(g) for g in groups.values())
+    fig.suptitle("impact on a rigid plane: the fragments once settled (clusters held by contacts "
+                 f"or bridges; median over the last D / v), {n}-{max(len(g) for g in groups.values())}"
+                 " packings a point", fontsize=9)
+    _save(fig, os.path.join(base, "impact_fragments.png"))
+    write_table(pd.DataFrame(table), os.path.join(base, "impact_fragments.csv"))
 
 
 def collapse_figures(base, name, quick, runs):

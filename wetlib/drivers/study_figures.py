@@ -25,7 +25,8 @@ from ..run import rundir
 # the measures a scene's figures show unless the study names its own ([figures] measures)
 SCENE_MEASURES = {
     "compression": ["peak_sigma_zz", "plateau_sigma_zz", "time_of_peak", "bridges_ruptured"],
-    "impact": ["final_largest_fragment", "final_n_fragments", "touchdown_spike_sigma_zz",
+    "impact": ["settled_largest_fragment", "settled_n_singles", "settled_n_clusters",
+               "touchdown_spike_sigma_zz",
                "hump_sigma_zz", "hump_sigma_zz_half_window", "hump_sigma_zz_twice_window",
                "bridges_ruptured"],
     "column": ["final_runout", "final_height_over_H0", "peak_E_cx_over_Ep0", "final_E_k_over_Ep0"],

@@ -68,7 +68,7 @@ CASES = {
                           dict(gamma_s=0.072), 8e-8, "sigma_zz", ("peak_sigma_zz", "plateau_sigma_zz")),
     # 60 grains, water, 2 m/s: fall, touchdown, squash over one diameter
     "impact": WPCase("impact", dict(n=60, speed=2.0, output_dt=FINE_OUT), dict(gamma_s=0.072), 8e-8,
-                     "sigma_zz", ("peak_sigma_zz", "final_n_fragments"), duration_D_over_v=1.0),
+                     "sigma_zz", ("peak_sigma_zz", "final_n_singles"), duration_D_over_v=1.0),
     # 80 grains, dry, a = 2, the first 40 ms (fall and spreading); dry: no liquid engine, so
     # no k sweep
     "collapse": WPCase("column", dict(n=80, aspect=2.0, duration=0.04, output_dt=2.4e-5),

@@ -244,7 +244,8 @@ def write_table(df, path):
 # units of the time-series columns (SI); a prefix stands for its family (F_bottom_z: N)
 UNITS = {"time": "s", "step": "-", "volume": "m^3", "front": "m", "height": "m",
          "runout": "(front - L0) / L0 (-)", "energy_budget_error": "of the energy moved (-)",
-         "largest_fragment": "share of the grains (-)", "bridges_formed": "count (cumulative)",
+         "largest_fragment": "share of the mobile mass (-)",
+         "largest_fragment_grains": "count", "bridges_formed": "count (cumulative)",
          "bridges_ruptured": "count (cumulative)", "strain": "plate displacement / D0 (-)",
          "runout_95": "(front of 95 % of the grains - L0) / L0 (-)",
          "runout_99": "(front of 99 % of the grains - L0) / L0 (-)",

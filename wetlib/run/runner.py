@@ -463,7 +463,8 @@ def summarize(spec: SceneSpec, rows):
                 "bridges_formed": int(rows[-1].get("bridges_formed", 0) - rows[0].get("bridges_formed", 0)),
                 "bridges_ruptured": int(rows[-1].get("bridges_ruptured", 0)
                                         - rows[0].get("bridges_ruptured", 0))})
-    for k in ("runout", "height", "n_off_bed", "n_fragments", "largest_fragment", "energy_budget_error"):
+    for k in ("runout", "height", "n_off_bed", "n_clusters", "n_singles", "largest_fragment",
+              "largest_fragment_grains", "energy_budget_error"):
         if k in rows[-1]:
             out["final_" + k if not k.startswith("final") else k] = rows[-1][k]
     if "energy_budget_error" in rows[-1]:

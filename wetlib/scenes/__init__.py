@@ -97,8 +97,18 @@ def compression(params: Params, n=150, seed=0, wall_speed=0.05, strain=0.3, grav
                      row_measures=(_compression_row,))
 
 
+SETTLE_WINDOW = 1.0     # an impact stops once its fragments are unchanged over this many D / v
+SETTLE_LONGEST = 8.0    # and runs at most this many D / v after the fall
+SETTLE_TOLERANCE = 0.01  # "unchanged": within this share of the grains (and 2 grains)
+
+
 def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e-5):
-    """Vertical impact (paper 3.1.2): lowest point at half the radius above a rigid plane."""
+    """Vertical impact (paper 3.1.2): lowest point at half the radius above a rigid plane.
+
+    Without a duration the run lasts until the fragment counts (measures.fragments) have
+    stayed within SETTLE_TOLERANCE of the grains over SETTLE_WINDOW D / v, checked from the fall plus 2 D / v on (the fixed
+    duration of the rows before this rule), and at most the fall plus SETTLE_LONGEST D / v;
+    `fragments_settled` in the summary says which ended it."""
     _common(n, seed, output_dt)
     _positive("speed", speed)
     if duration is not None:
@@ -111,14 +121,16 @@ def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e
     pos[:, 2] += 0.25 * D - z_lo            # lowest point at R_agg / 2 above z = 0
     vel = np.zeros_like(pos)
     vel[:, 2] = -speed
-    # fall of R/2 plus a squash over ~R/2 at the impact speed, then as long again
     t_hit = (math.sqrt(speed ** 2 + 2 * 9.81 * 0.25 * D) - speed) / 9.81
+    settled = None
     if duration is None:
-        duration = t_hit + 2.0 * D / speed
+        # the squash takes about D / v; the fragments are counted once they stop changing
+        duration = t_hit + SETTLE_LONGEST * D / speed
+        settled = _fragments_settled(t_hit + SETTLE_WINDOW * D / speed, SETTLE_WINDOW * D / speed, n)
     info = _aggregate_info(pk, params, D)
-    info["time_to_impact"] = t_hit
+    info.update(time_to_impact=t_hit, settle_window=SETTLE_WINDOW * D / speed)
     return SceneSpec("impact", pos, radii, params, duration=duration, output_dt=output_dt,
-                     summarize=_impact_summary,
+                     summarize=_impact_summary, at_rest=settled,
                      vel=vel, walls=[WallSpec((0, 0, 0), (0, 0, 1), name="ground")],
                      gravity=(0, 0, -9.81), z_ref=0.0, focus_time=t_hit + 0.04 * D / speed,
                      info=info, row_measures=(_impact_row,))
@@ -192,18 +204,38 @@ def column(params: Params, n=600, seed=0, aspect=2.0, width_y=5e-3, duration=Non
 def _column_at_rest(threshold, earliest, window):
     """(spec, rows) -> True once the deposit's E_k / E_p0 has stayed below threshold over
     the last `window` seconds, after `earliest`."""
-    def at_rest(spec, rows):
+    return _held_over(earliest, window, lambda rows, r: r["E_k_deposit"] < threshold * rows[0]["E_p"])
+
+
+FRAGMENT_COUNTS = ("n_clusters", "n_singles", "largest_fragment_grains")
+
+
+def _fragments_settled(earliest, window, n_grains):
+    """(spec, rows) -> True once no fragment count has moved by more than SETTLE_TOLERANCE
+    from its latest value over the last `window` seconds, after `earliest`. Exactly
+    unchanged would never hold for a dry aggregate: its flying singles collide now and then,
+    a 2-grain cluster for a contact's duration (two singles fewer, one cluster more)."""
+    tol = max(2, SETTLE_TOLERANCE * n_grains)
+
+    def near(rows, r):
+        return all(abs(r[k] - rows[-1][k]) <= tol for k in FRAGMENT_COUNTS)
+    return _held_over(earliest, window, near)
+
+
+def _held_over(earliest, window, holds):
+    """A stop rule: (spec, rows) -> True once holds(rows, row) is true of every output row of
+    the last `window` seconds, and that window began after `earliest`."""
+    def stop(spec, rows):
         t = rows[-1]["time"]
         if t < earliest + window:
             return False
-        Ep0 = rows[0]["E_p"]
         for r in reversed(rows):
-            if r["E_k_deposit"] >= threshold * Ep0:
+            if not holds(rows, r):
                 return False
             if r["time"] <= t - window:
                 return True
         return False
-    return at_rest
+    return stop
 
 
 def _column_row(spec, fr):
@@ -244,9 +276,20 @@ def _compression_row(spec, fr):
 
 
 def _impact_summary(spec, rows):
-    """The impact stress measured causally: touchdown, its spike apart, the hump after it."""
-    return measures.impact_stress([r["time"] for r in rows], [r.get("sigma_zz", np.nan) for r in rows],
-                                  [r.get("n_wall_contacts", 0) for r in rows])
+    """The impact stress measured causally (touchdown, its spike apart, the hump after it),
+    and whether the fragments had settled when the run ended."""
+    out = measures.impact_stress([r["time"] for r in rows], [r.get("sigma_zz", np.nan) for r in rows],
+                                 [r.get("n_wall_contacts", 0) for r in rows])
+    if spec is not None and all(k in rows[-1] for k in FRAGMENT_COUNTS):
+        out["fragments_settled"] = bool(spec.at_rest is not None and spec.at_rest(spec, rows))
+        # the fragments read over the last window (median), not at the last row alone, which
+        # may fall on a passing collision of two singles
+        window = spec.info.get("settle_window", 0.0)
+        last = [r for r in rows if r["time"] >= rows[-1]["time"] - window]
+        for k in ("n_clusters", "n_singles", "largest_fragment"):
+            out[f"settled_{k}"] = float(np.median([r[k] for r in last]))
+        out["settled_window"] = window
+    return out
 
 
 # summary measures a scene computes from its time series alone: `python3 -m
@@ -255,7 +298,7 @@ FROM_SERIES = {"impact": _impact_summary}
 
 
 def _impact_row(spec, fr):
-    return measures.fragments(fr.bridge_pairs, len(fr.pos), fr.fixed)
+    return measures.fragments(fr.pos, fr.radii, fr.fixed, fr.bridge_pairs)
 
 
 def _aggregate_info(pk, params: Params, D):

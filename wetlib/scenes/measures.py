@@ -138,18 +138,42 @@ def counts(inter, n_particles, n_bridges):
     return out
 
 
-def fragments(bridge_pairs, n_particles, fixed):
-    """Connected components of the bridge graph among mobile grains: count and largest share."""
+# Two grains touch when their surfaces are closer than this share of their mean diameter. A
+# free-falling dry aggregate carries no contact force, so touching cannot mean overlapping:
+# its relaxed neighbours sit 1e-7 d apart (287 pairs below 1e-4 d, 295 below 1e-3 d in the
+# 100-grain QUICK aggregate), while grains the impact separates open gaps of 1e-2 d within a
+# millisecond. Both sides of the threshold are orders of magnitude away.
+TOUCH_GAP = 1e-3
+
+
+def fragments(pos, radii, fixed, bridge_pairs):
+    """Fragments as the agglomerate-impact literature counts them: clusters of mobile grains
+    held together by contacts (touching, TOUCH_GAP) or liquid bridges; a wall joins nothing.
+    n_clusters: the clusters of at least two grains; n_singles: the grains alone;
+    largest_fragment: the largest cluster's share of the mobile mass (its grains:
+    largest_fragment_grains). A dry aggregate whose grains touch is one cluster, as a wet one
+    is. Positions are not wrapped: no periodic scene counts fragments."""
+    from scipy.spatial import cKDTree
+    n = len(radii)
     mob = np.nonzero(~fixed)[0]
-    if bridge_pairs is None:
-        return {"n_fragments": int(len(mob)), "largest_fragment": 1.0 / max(len(mob), 1)}
-    i, j = bridge_pairs
-    keep = j < n_particles
-    g = coo_matrix((np.ones(int(keep.sum())), (i[keep], j[keep])), shape=(n_particles, n_particles))
+    reach = 2.0 * float(radii[mob].max()) * (1.0 + TOUCH_GAP)
+    near = cKDTree(pos[mob]).query_pairs(reach, output_type="ndarray")
+    i, j = mob[near[:, 0]], mob[near[:, 1]]
+    gap = np.linalg.norm(pos[i] - pos[j], axis=1) - radii[i] - radii[j]
+    touch = gap <= TOUCH_GAP * (radii[i] + radii[j])
+    i, j = i[touch], j[touch]
+    if bridge_pairs is not None:
+        bi, bj = bridge_pairs
+        keep = bj < n
+        i, j = np.concatenate([i, bi[keep]]), np.concatenate([j, bj[keep]])
+    g = coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
     _, lab = connected_components(g, directed=False)
-    sizes = np.bincount(lab[mob])
-    sizes = sizes[sizes > 0]
-    return {"n_fragments": int(len(sizes)), "largest_fragment": float(sizes.max() / len(mob))}
+    mass = radii ** 3
+    grains = np.bincount(lab[mob], minlength=lab.max() + 1)
+    share = np.bincount(lab[mob], weights=mass[mob], minlength=lab.max() + 1) / mass[mob].sum()
+    return {"n_clusters": int(np.count_nonzero(grains >= 2)),
+            "n_singles": int(np.count_nonzero(grains == 1)),
+            "largest_fragment": float(share.max()), "largest_fragment_grains": int(grains.max())}
 
 
 FRONT_PERCENTILES = (95, 99, 100)
