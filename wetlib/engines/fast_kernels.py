@@ -19,6 +19,14 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from ..physics import portable_math
+
+# exp the same on every CPU (libm's picks an FMA path by CPU: portable_math). numba's cache
+# sees edits of this file only, not of the modules its kernels call into: this digest of
+# portable_math.py changes with it (tests/test_portable_math.py holds it), and with it this file.
+PORTABLE_MATH_SHA256 = "07e913b121a60cb7"
+_exp = njit(cache=True, error_model="numpy")(portable_math.exp)
+
 # slots of the scalar parameter vector `prm` (built by fast.FastEngine._prm)
 (P_DT, P_KN, P_KT, P_GN, P_GT, P_MU, P_XI, P_ETA, P_DELTA0, P_VB0, P_LAMC, P_DRUPT0,
  P_PERIOD, P_HALF_SKIN) = range(14)
@@ -47,7 +55,7 @@ def capillary_force(delta, R, xi, lam, d_rupt):
         return 0.0
     if delta <= 0.0:
         return -xi * R * 1.0       # exp(-0/lambda) = 1 exactly: the same bits, no exp
-    return -xi * R * math.exp(-delta / lam)
+    return -xi * R * _exp(-delta / lam)
 
 
 @njit(cache=True, error_model="numpy")
@@ -64,7 +72,7 @@ def bridge_constants(Ri, Rj, is_wall, V_b, lambda_c):
     else:
         R = math.sqrt(Ri * Rj)
         r = max(Ri / Rj, Rj / Ri)
-    return R, lambda_c * r ** -0.5 * math.sqrt(V_b / R)
+    return R, lambda_c * (1.0 / math.sqrt(r)) * math.sqrt(V_b / R)
 
 
 @njit(cache=True, error_model="numpy")

@@ -13,6 +13,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..physics.forces import cross
+from ..physics.portable_math import dot
 
 
 @dataclass
@@ -116,7 +117,7 @@ class VerletList:
             i = j = np.zeros(0, dtype=np.int64)
         wi, wj = [], []
         for w in range(len(walls)):
-            gap = (pos - walls.points[w]) @ walls.normals[w] - self.radii
+            gap = dot(pos - walls.points[w], walls.normals[w]) - self.radii
             near = np.nonzero(gap < cut)[0]
             if self.pair_filter is not None:
                 near = near[self.pair_filter(near, np.full(len(near), n + w))]

@@ -17,6 +17,7 @@ from ..physics.forces import cross, normal_contact_force, rotate_spring, tangent
 from .neighbours import (PairTable, moving_pairs, VerletList, Walls, contact_kinematics, pair_geometry,
                          pair_sum)
 from ..physics.params import Params
+from ..physics.portable_math import dot
 from ..physics.timestep import check_timestep, critical_timesteps, sphere_mass
 
 
@@ -187,13 +188,13 @@ class ReferenceEngine:
         vt_new = vrel_c - np.einsum("ij,ij->i", vrel_c, nc)[:, None] * nc
         vt_mid = 0.5 * (vt + vt_new)
         f_dash = fn_c - mat.kn * (-g.delta[c])
-        e["D_normal"] += -dt * float(f_dash @ vn[c])
+        e["D_normal"] += -dt * dot(f_dash, vn[c])
         E_t = 0.5 * mat.kt * float(np.einsum("ij,ij->", u_c, u_c))
         e["D_tangential"] += -dt * float(np.einsum("ij,ij->", ft, vt_mid)) - (E_t - self._E_t_spring)
         self._E_t_spring = E_t
         if fc is not None:
-            e["W_capillary"] += dt * float(fc @ vn)
-            e["D_lubrication"] += -dt * float(fv @ vn)
+            e["W_capillary"] += dt * dot(fc, vn)
+            e["D_lubrication"] += -dt * dot(fv, vn)
         wall = g.j >= self.n
         if wall.any():
             wv = self.walls.velocities[g.j[wall] - self.n]
@@ -205,14 +206,14 @@ class ReferenceEngine:
         mob = ~self.fixed
         m, v = self.mass[mob], self.vel[mob]
         I = 0.4 * m * self.radii[mob] ** 2
-        out = {"E_cx": 0.5 * float(m @ v[:, 0] ** 2), "E_cy": 0.5 * float(m @ v[:, 1] ** 2),
-               "E_cz": 0.5 * float(m @ v[:, 2] ** 2),
-               "E_rot": 0.5 * float(I @ np.einsum("ij,ij->i", self.angvel[mob], self.angvel[mob]))}
+        out = {"E_cx": 0.5 * dot(m, v[:, 0] ** 2), "E_cy": 0.5 * dot(m, v[:, 1] ** 2),
+               "E_cz": 0.5 * dot(m, v[:, 2] ** 2),
+               "E_rot": 0.5 * dot(I, np.einsum("ij,ij->i", self.angvel[mob], self.angvel[mob]))}
         gdir = np.linalg.norm(self.g)
-        out["E_p"] = float(m @ (self.pos[mob, 2] - self.z_ref)) * gdir if gdir > 0 else 0.0
+        out["E_p"] = dot(m, (self.pos[mob, 2] - self.z_ref)) * gdir if gdir > 0 else 0.0
         g = self.geometry()
         c = g.delta < 0
-        out["E_el"] = 0.5 * self.p.material.kn * float(g.delta[c] @ g.delta[c]) + self._E_t_spring
+        out["E_el"] = 0.5 * self.p.material.kn * dot(g.delta[c], g.delta[c]) + self._E_t_spring
         out.update(self.energy)
         total = (out["E_cx"] + out["E_cy"] + out["E_cz"] + out["E_rot"] + out["E_p"] + out["E_el"]
                  + out["D_normal"] + out["D_tangential"] + out["D_lubrication"]

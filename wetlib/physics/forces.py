@@ -15,6 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import portable_math
+
+
 def cross(a, b):
     """Row-wise cross product of (n, 3) arrays; several times faster than np.cross here."""
     a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
@@ -50,7 +53,8 @@ def size_ratio(Ri, Rj):
 
 def decay_length(V_b, R, r, c=0.9):
     """lambda = c h(r) sqrt(V_b / R), h(r) = r**-0.5 (Richefeu et al. 2006)."""
-    return c * np.asarray(r, dtype=float) ** -0.5 * np.sqrt(np.asarray(V_b, dtype=float) / R)
+    # 1 / sqrt, not ** -0.5: pow's last bit depends on the CPU, sqrt's and / 's do not
+    return c * (1.0 / np.sqrt(np.asarray(r, dtype=float))) * np.sqrt(np.asarray(V_b, dtype=float) / R)
 
 
 def rupture_distance(V_b, theta=0.0):
@@ -59,7 +63,7 @@ def rupture_distance(V_b, theta=0.0):
     The paper's eq. 3 prints "(1 + Theta/2)^(1/2)", which has no volume in it
     and is not a length: it is a garbling of Lian's (1 + theta/2) V_b^(1/3).
     """
-    return (1.0 + 0.5 * theta) * np.cbrt(np.asarray(V_b, dtype=float))
+    return (1.0 + 0.5 * theta) * portable_math.cbrt_array(V_b)
 
 
 def bridge_volume_from_content(w, V_solid, n_bridges):
@@ -71,7 +75,7 @@ def bridge_volume_from_content(w, V_solid, n_bridges):
 
 def pulloff_work(xi, R, lam, d_rupt):
     """Work to pull a bridge from contact to rupture: xi R lambda (1 - exp(-d_rupt/lambda))."""
-    return xi * R * lam * (1.0 - np.exp(-d_rupt / lam))
+    return xi * R * lam * (1.0 - portable_math.exp_array(-d_rupt / lam))
 
 
 # --------------------------------------------------------------------------
@@ -148,7 +152,7 @@ def capillary_force(delta, R, xi, lam, d_rupt):
     """
     delta = np.asarray(delta, dtype=float)
     lam = np.asarray(lam, dtype=float)
-    f = -xi * np.asarray(R, dtype=float) * np.exp(-np.maximum(delta, 0.0) / lam)
+    f = -xi * np.asarray(R, dtype=float) * portable_math.exp_array(-np.maximum(delta, 0.0) / lam)
     return np.where(delta <= d_rupt, f, 0.0)
 
 

@@ -7,6 +7,8 @@ from scipy.sparse.csgraph import connected_components
 
 from scipy.spatial import ConvexHull
 
+from ..physics.portable_math import dot   # not `@`: the same bits on every CPU (stop rules read these)
+
 def hull_volume(pos, radii, n_dirs=26):
     """Volume of the convex hull of the spheres (each sampled by 26 surface points)."""
     dirs = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
@@ -122,9 +124,9 @@ def kinetic_potential(pos, vel, radii, fixed, rho, g_norm, z_ref):
     mob = ~fixed
     m = rho * 4.0 / 3.0 * np.pi * radii[mob] ** 3
     v = vel[mob]
-    return {"E_cx": 0.5 * float(m @ v[:, 0] ** 2), "E_cz": 0.5 * float(m @ v[:, 2] ** 2),
-            "E_k": 0.5 * float(m @ np.einsum("ij,ij->i", v, v)),
-            "E_p": float(m @ (pos[mob, 2] - z_ref)) * g_norm}
+    return {"E_cx": 0.5 * dot(m, v[:, 0] ** 2), "E_cz": 0.5 * dot(m, v[:, 2] ** 2),
+            "E_k": 0.5 * dot(m, np.einsum("ij,ij->i", v, v)),
+            "E_p": dot(m, pos[mob, 2] - z_ref) * g_norm}
 
 
 def counts(inter, n_particles, n_bridges):
@@ -205,4 +207,4 @@ def deposit_kinetic(pos, vel, radii, fixed, rho):
     on_bed = ~fixed & (pos[:, 2] >= 0.0)
     m = rho * 4.0 / 3.0 * np.pi * radii[on_bed] ** 3
     v = vel[on_bed]
-    return 0.5 * float(m @ np.einsum("ij,ij->i", v, v))
+    return 0.5 * dot(m, np.einsum("ij,ij->i", v, v))

@@ -23,6 +23,7 @@ import numpy as np
 
 from .measures import hull_volume
 from ..engines.neighbours import Walls
+from ..physics import portable_math
 from ..physics.params import Liquid, Material, Numerics, ParameterError, Params
 from ..engines.reference import ReferenceEngine
 from ..run.progress import Progress
@@ -41,7 +42,7 @@ def loose_cloud(radii, inside, lo, hi, rng, phi=0.2):
     """Non-overlapping loose cloud: a jittered cubic lattice, the points kept by inside(x)
     in order of `inside`'s score (lower first), one grain per point."""
     d_max = 2 * float(radii.max())
-    a = max(1.05 * d_max, 2 * float(radii.mean()) * (math.pi / 6 / phi) ** (1 / 3))
+    a = max(1.05 * d_max, 2 * float(radii.mean()) * portable_math.cbrt(math.pi / 6 / phi))
     axes = [np.arange(l + 0.5 * a, h, a) for l, h in zip(lo, hi)]
     pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     pts += rng.uniform(-0.5, 0.5, pts.shape) * (a - d_max)
@@ -207,7 +208,7 @@ def aggregate(spec: AggregateSpec):
 def _build_aggregate(spec: AggregateSpec):
     rng = np.random.default_rng(spec.seed)
     radii = polydisperse_radii(spec.n, spec.d_min, spec.d_max, rng)
-    R0 = 2.0 * (solid_volume(radii) / 0.2 * 3 / (4 * math.pi)) ** (1 / 3)
+    R0 = 2.0 * portable_math.cbrt(solid_volume(radii) / 0.2 * 3 / (4 * math.pi))
     r_of = lambda x: (np.linalg.norm(x, axis=1) < R0, np.linalg.norm(x, axis=1))
     pos = loose_cloud(radii, r_of, [-R0] * 3, [R0] * 3, rng)
     R0 = float(np.max(np.linalg.norm(pos, axis=1)))
@@ -263,7 +264,7 @@ def column_radii(spec: ColumnSpec):
 def column_footprint(radii, aspect, width_y):
     """The box length L0: footprint L0 x width_y, dense height H0 = aspect L0 at solid
     fraction ~0.6 (the deposit measures its own H0)."""
-    return (solid_volume(radii) / (0.6 * aspect * width_y)) ** 0.5
+    return math.sqrt(solid_volume(radii) / (0.6 * aspect * width_y))
 
 
 def _in_box(pos, radii, bed_pos, bed_r, L0):
