@@ -57,6 +57,7 @@ def test_the_kernels_name_the_portable_math_they_were_compiled_with():
     from wetlib.engines import fast_kernels
     with open(pm.__file__, "rb") as f:
         digest = hashlib.sha256(f.read()).hexdigest()[:16]
+    assert pm.source_digest() == digest
     assert fast_kernels.PORTABLE_MATH_SHA256 == digest, \
         f"set fast_kernels.PORTABLE_MATH_SHA256 = {digest!r} (portable_math.py changed)"
 

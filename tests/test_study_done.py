@@ -60,7 +60,9 @@ def test_status_names_what_changed(tmp_path, monkeypatch):
 def test_a_committed_row_re_run_reproduces_its_summary(tmp_path):
     """The reproducibility claim, checkable: QUICK impact g072_v4 on the studies' engine.
 
-    Bit for bit where the floating-point platform is the one that made the row (measured: a
+    Bit for bit on any CPU where the row records today's portable arithmetic
+    (versions.portable_math: tests/test_portable_math.py), else where the floating-point
+    platform is the one that made the row (measured: a
     Zen 3 machine without AVX-512 built another packing from the same code and seed; likely
     because numpy and OpenBLAS pick their kernels, and so the order of their sums, by the
     CPU's SIMD set, which the committed rows did not record). On
@@ -72,7 +74,8 @@ def test_a_committed_row_re_run_reproduces_its_summary(tmp_path):
     row = study.read_rows("impact", True)["g072_v4"]
     base = os.path.join(study.out_dir("impact", True), "g072_v4")
     committed = json.load(open(os.path.join(base, "summary.json")))
-    made_on = json.load(open(os.path.join(base, "params.json")))["versions"].get("float_platform")
+    made_with = json.load(open(os.path.join(base, "params.json")))["versions"]
+    made_on = made_with.get("float_platform")
     be = study.DEFAULT_BACKEND
     assert committed["row_hash"] == study.row_hash(row, be)
     params = Params(liquid=Liquid(**row["liquid"]), numerics=Numerics(**row["numerics"]))
@@ -80,7 +83,9 @@ def test_a_committed_row_re_run_reproduces_its_summary(tmp_path):
     new = run_scene(spec, be, str(tmp_path / "again"), progress=False)
     timing = {"wall_s", "particle_steps_per_s", "row_hash", "row_stamp", "restamped",
               "energy_budget_version_why"}
-    if made_on == float_platform():
+    from wetlib.physics import portable_math
+    # the same bits on any CPU where the row was made with today's portable arithmetic
+    if made_with.get("portable_math") == portable_math.source_digest() or made_on == float_platform():
         for k, v in committed.items():
             if k not in timing:
                 assert new[k] == v, k

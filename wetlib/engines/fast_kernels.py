@@ -24,7 +24,7 @@ from ..physics import portable_math
 # exp the same on every CPU (libm's picks an FMA path by CPU: portable_math). numba's cache
 # sees edits of this file only, not of the modules its kernels call into: this digest of
 # portable_math.py changes with it (tests/test_portable_math.py holds it), and with it this file.
-PORTABLE_MATH_SHA256 = "07e913b121a60cb7"
+PORTABLE_MATH_SHA256 = "97a1701a61d4dc31"
 _exp = njit(cache=True, error_model="numpy")(portable_math.exp)
 
 # slots of the scalar parameter vector `prm` (built by fast.FastEngine._prm)

@@ -107,3 +107,11 @@ def dot(a, b):
     """sum(a * b) over the last axis, in a fixed order: a float for vectors."""
     out = np.sum(np.asarray(a, dtype=float) * b, axis=-1)
     return float(out) if np.ndim(out) == 0 else out
+
+
+def source_digest():
+    """The first 16 hex digits of this file's sha256: what a run records (params.json
+    versions.portable_math), so that a row says which arithmetic made its bits."""
+    import hashlib
+    with open(__file__, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()[:16]

@@ -21,6 +21,7 @@ import numpy as np
 from .. import __version__
 from ..scenes import measures
 from ..physics.forces import CapillaryLaw
+from ..physics import portable_math
 from ..physics.portable_math import dot
 from . import atomic, checkpoint, rundir
 from ..errors import BlowUp
@@ -46,7 +47,8 @@ def git_commit():
 def float_platform():
     """What fixes a run's last bits besides our code and the versions: the CPU's SIMD set, by
     which numpy and OpenBLAS choose their kernels (and so the order of their sums, and their
-    exp and log), and a digest of such results. Runs agree bit for bit only where this agrees."""
+    exp and log), and a digest of such results. The fast engine's runs no longer depend on it
+    (versions.portable_math names the arithmetic they use instead); YADE's still do."""
     import hashlib
     from numpy.core._multiarray_umath import __cpu_features__
     x = np.random.default_rng(0).random(4099) + 0.5
@@ -61,7 +63,7 @@ def versions(backend_name):
     import scipy
     v = {"wetlib": __version__, "python": platform.python_version(), "numpy": np.__version__,
          "scipy": scipy.__version__, "matplotlib": matplotlib.__version__,
-         "float_platform": float_platform()}
+         "float_platform": float_platform(), "portable_math": portable_math.source_digest()}
     from ..engines.backends import info
     v.update(info(backend_name).versions())     # the engine's own (YADE's, numba's and threads)
     return v
