@@ -593,9 +593,17 @@ def strength_figures(base, name, quick, runs):
     import numpy as np
     import pandas as pd
     key = lambda r: (r["row"]["scene_kwargs"]["n"], r["row"]["scene_kwargs"]["wall_speed"])
+    seed = lambda r: r["row"]["scene_kwargs"].get("seed", 0)
     is_dry = lambda r: r["row"]["liquid"].get("gamma_s") == 0
-    # the dry peak at each size and speed: the inertial part that the wet peak holds too
-    dry = {key(r): r["summary"]["peak_sigma_zz"] for r in runs.values() if is_dry(r)}
+    # the dry peak of each size, speed and packing: the inertial part the wet peak holds too.
+    # Each wet row's excess is over the dry row of its own packing, so that the excess's spread
+    # over packings carries both spreads (the dry peak varies 15 % between packings); a size
+    # without that dry row takes the mean dry peak of its packings (dry_paired False)
+    dry_of = {(*key(r), seed(r)): r["summary"]["peak_sigma_zz"] for r in runs.values() if is_dry(r)}
+    dry_peaks = {}
+    for (n, v, _), peak in dry_of.items():
+        dry_peaks.setdefault((n, v), []).append(peak)
+    dry = {k: float(np.mean(p)) for k, p in dry_peaks.items()}
     extra = {}
     for rid, r in runs.items():
         sr = r["meta"]["derived"]["scene"]["rumpf_stress"]
@@ -604,7 +612,9 @@ def strength_figures(base, name, quick, runs):
         s = r["summary"]
         extra[rid] = {"rumpf_stress": sr, "peak_over_rumpf": s["peak_sigma_zz"] / sr,
                       "plateau_over_rumpf": s["plateau_sigma_zz"] / sr,
-                      "excess_peak_over_rumpf": (s["peak_sigma_zz"] - dry.get(key(r), np.nan)) / sr,
+                      "excess_peak_over_rumpf": (s["peak_sigma_zz"] - dry_of.get(
+                          (*key(r), seed(r)), dry.get(key(r), np.nan))) / sr,
+                      "dry_paired": (*key(r), seed(r)) in dry_of,
                       "inertial_number": r["meta"]["derived"]["scene"]["inertial_number"],
                       "diameter": r["meta"]["derived"]["scene"]["diameter"]}
     _table(base, name, runs, extra)
@@ -618,7 +628,9 @@ def strength_figures(base, name, quick, runs):
     for (n, v), ids in sorted(groups.items()):
         row = {"n": n, "wall_speed": v, "n_packings": len(ids), "rows": " ".join(ids),
                "inertial_number": float(np.mean([extra[i]["inertial_number"] for i in ids])),
-               "dry_peak": dry.get((n, v), np.nan)}
+               "dry_peak": dry.get((n, v), np.nan),
+               "dry_peak_std": sd(dry_peaks.get((n, v), [])), "n_dry_packings": len(dry_peaks.get((n, v), [])),
+               "excess_paired_by_packing": all(extra[i]["dry_paired"] for i in ids)}
         for m in ("peak_over_rumpf", "plateau_over_rumpf", "excess_peak_over_rumpf"):
             y = np.array([extra[i][m] for i in ids])
             row[f"{m}_mean"], row[f"{m}_std"] = float(y.mean()), sd(y)
@@ -648,7 +660,8 @@ def strength_figures(base, name, quick, runs):
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("primary particles in the aggregate N (-)")
         ax.set_ylabel("compression strength / Rumpf's sigma_R (-)")
-        ax.set_title("water-wet aggregate: strength against size, mean +- 1 std over seeds", fontsize=8)
+        ax.set_title("water-wet aggregate: strength against size, mean +- 1 std over packings\n"
+                     "(the excess over the dry peak of each packing's own dry row)", fontsize=8)
         ax.legend(fontsize=7)
         _save(fig, os.path.join(base, "strength_vs_size.png"))
     _rate_plot(base, runs, extra, key, v_main)
