@@ -528,14 +528,18 @@ def _fragment_figure(base, runs):
             ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
             ax.set_ylabel(labels[m], fontsize=8)
             if col == 1:
+                from matplotlib.ticker import NullFormatter, ScalarFormatter
                 ax.set_xscale("log", base=2)
+                ax.set_xticks(x)
+                ax.xaxis.set_major_formatter(ScalarFormatter())
+                ax.xaxis.set_minor_formatter(NullFormatter())
             if row == 2:
                 ax.set_xlabel(xlabel)
     axes[0, 0].legend(fontsize=7)
-    n = min(len(g) for g in groups.values())
+    counts = sorted({len(g) for g in groups.values()})
+    packings = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
     fig.suptitle("impact on a rigid plane: the fragments once settled (clusters held by contacts "
-                 f"or bridges; median over the last D / v), {n}-{max(len(g) for g in groups.values())}"
-                 " packings a point", fontsize=9)
+                 f"or bridges;\nmedian over the last D / v), {packings} packings a point", fontsize=9)
     _save(fig, os.path.join(base, "impact_fragments.png"))
     write_table(pd.DataFrame(table), os.path.join(base, "impact_fragments.csv"))
 
