@@ -11,7 +11,8 @@ def test_fastmath_copy_flags_every_kernel_and_leaves_the_tree_alone(tmp_path):
     bench_ab._fastmath(str(tmp_path))
     with open(tmp_path / "wetlib" / "engines" / "fast_kernels.py") as f:
         flagged = f.read()
-    kernels = flagged.count("@njit(")
+    # every compiled function: the decorated kernels and the portable exp compiled by a call
+    kernels = flagged.count("njit(")
     # a kernel left exact would make fast-math look cheaper or dearer than it is
     assert kernels > 10 and flagged.count("fastmath=" + bench_ab.FASTMATH) == kernels
     assert "fastmath" not in before
