@@ -88,7 +88,10 @@ def test_a_quick_row_with_its_packing_is_byte_identical_on_an_imitated_older_cpu
     real: libm's exp gives other bits under it (where this CPU has FMA)."""
     from numpy.core._multiarray_umath import __cpu_features__ as have
     older = dict(IMITATE_OLDER_CPU)
-    masked = [f for f in ("AVX512F", "AVX512_SKX", "AVX2", "FMA3") if have.get(f)]
+    # every AVX-512 feature present goes with AVX512F (NumPy refuses to drop a feature that
+    # another enabled one builds on), and AVX2 and FMA3: an AVX-only CPU's loops
+    masked = sorted(f for f, on in have.items() if on and f.startswith("AVX512"))
+    masked += [f for f in ("AVX2", "FMA3") if have.get(f)]
     if masked:
         older["NPY_DISABLE_CPU_FEATURES"] = " ".join(masked)
     # the generic build compiles once (about 3 min) into a cache of its own, kept between runs
