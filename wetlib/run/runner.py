@@ -22,7 +22,6 @@ from .. import __version__
 from ..scenes import measures
 from ..physics.forces import CapillaryLaw
 from ..physics import portable_math
-from ..physics.portable_math import dot
 from . import atomic, checkpoint, rundir
 from ..errors import BlowUp
 from .progress import Progress
@@ -203,7 +202,8 @@ class EnergyGuard:
         wall_forces = fr.wall_forces
         for w, ws in enumerate(self.spec.walls):
             if len(wall_forces):
-                self.P_wall_max = max(self.P_wall_max, abs(dot(wall_forces[w], ws.velocity)))
+                power = portable_math.dot(wall_forces[w], ws.velocity)
+                self.P_wall_max = max(self.P_wall_max, abs(power))
         W_walls = max(self.E_wall_kinematic, self.P_wall_max * row["time"])
         E_cap = (self.n_bridges0 + row.get("bridges_formed", 0)) * self.E_cap_each
         bound = (self.E_k0 + max(0.0, self.E_p0 - row["E_p"]) + W_walls + E_cap + self.scale_floor)

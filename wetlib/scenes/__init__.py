@@ -106,9 +106,9 @@ def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e
     """Vertical impact (paper 3.1.2): lowest point at half the radius above a rigid plane.
 
     Without a duration the run lasts until the fragment counts (measures.fragments) have
-    stayed within SETTLE_TOLERANCE of the grains over SETTLE_WINDOW D / v, checked from the fall plus 2 D / v on (the fixed
-    duration of the rows before this rule), and at most the fall plus SETTLE_LONGEST D / v;
-    `fragments_settled` in the summary says which ended it."""
+    stayed within SETTLE_TOLERANCE of the grains over SETTLE_WINDOW D / v, checked from the
+    fall plus 2 D / v on (the fixed duration of the rows before this rule), and at most the
+    fall plus SETTLE_LONGEST D / v; `fragments_settled` in the summary says which ended it."""
     _common(n, seed, output_dt)
     _positive("speed", speed)
     if duration is not None:
