@@ -148,7 +148,7 @@ def _threads_run(threads, spec, steps):
     be.advance(steps)
     fr = be.frame()
     return (fr.pos.copy(), fr.vel.copy(), be.engine.angvel.copy(), fr.n_bridges,
-            dict(fr.energy_budget))
+            dict(fr.energy_budget), be.interval_means())
 
 
 @pytest.mark.skipif(fast.max_threads() < 2, reason="one core: no second thread to compare")
@@ -157,6 +157,7 @@ def test_thread_count_gives_bitwise_identical_results():
     # the scene with everything: fixed bed, a wall, periodic y, gravity, bridges and friction
     p = Params(liquid=Liquid(gamma_s=0.072), numerics=Numerics(dt=8e-8))
     spec = scenes.column(p, n=120, aspect=2.0, duration=0.01, output_dt=1e-3)
+    spec = replace(spec, interval_stress=True)     # and the interval sums' loops
     before = fast.get_threads()
     try:
         one = _threads_run(1, spec, 3000)
@@ -169,6 +170,8 @@ def test_thread_count_gives_bitwise_identical_results():
     assert not np.array_equal(one[0], spec.pos)  # and it moved
     # the energy budget too: its sums run serially in pair order, whatever the threads
     assert one[4] == two[4] and one[4]["D_normal"] > 0
+    walls = one[5].pop("walls"), two[5].pop("walls")
+    assert one[5] == two[5] and one[5]["contact"] != 0 and np.array_equal(*walls)
 
 
 def test_wet_compression_1000_grains_agrees_with_reference():

@@ -24,11 +24,12 @@ import sys
 
 from .study import ROOT
 
-CASES = {   # name: (wet, energy budget)
-    "aggregate_wet": (True, True),
-    "aggregate_wet_no_budget": (True, False),
-    "aggregate_dry": (False, True),
-    "aggregate_dry_no_budget": (False, False),
+CASES = {   # name: (wet, energy budget, interval means: the impact's sums, SceneSpec.interval_stress)
+    "aggregate_wet": (True, True, False),
+    "aggregate_wet_no_budget": (True, False, False),
+    "aggregate_dry": (False, True, False),
+    "aggregate_dry_no_budget": (False, False, False),
+    "aggregate_wet_interval_means": (True, True, True),
 }
 WARM, STEPS, GRAINS = 100, 200, 1000
 OUT = os.path.join(ROOT, "results", "bench", "instructions.csv")
@@ -40,9 +41,11 @@ import sys
 sys.path.insert(0, {root!r})
 from wetlib.drivers.bench import bench_spec
 from wetlib.run.runner import make_backend
-wet, budget, warm, steps, pairs = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
+wet, budget, warm, steps, pairs, interval = map(int, sys.argv[1:7])
 be = make_backend(bench_spec({grains}, bool(wet), 1, "scene"), "fast")
 be.engine.track_energy = bool(budget)
+if interval:
+    be.engine.keep_interval_means()
 be.advance(warm)
 if pairs:
     total = 0
@@ -64,10 +67,10 @@ def _env(tree):
 
 
 def _run(case, steps, pairs=False, valgrind=True, tree=ROOT):
-    wet, budget = CASES[case]
+    wet, budget, interval = CASES[case]
     script = SCRIPT.format(root=tree, grains=GRAINS)
     cmd = [sys.executable, "-c", script, str(int(wet)), str(int(budget)), str(WARM), str(steps),
-           str(int(pairs))]
+           str(int(pairs)), str(int(interval))]
     if valgrind:
         cmd = ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null"] + cmd
     r = subprocess.run(cmd, env=_env(tree), capture_output=True, text=True)
@@ -121,6 +124,7 @@ def main(argv=None):
     for case in a.case or list(CASES):
         per_step, pairs, n = count(case, tree)
         rows.append({"case": case, "grains": n, "energy_budget": CASES[case][1],
+                     "interval_means": CASES[case][2],
                      "instructions_per_step": round(per_step),
                      "instructions_per_particle_step": round(per_step / n, 1),
                      "force_pairs_per_step": round(pairs, 1),

@@ -294,7 +294,7 @@ def _save(fig, path):
 
 def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time (ms)", norm=None,
             label=None, xfun=None, smooth=None, xmax=None):
-    """One curve a row; norm(ts, run) divides the column, label(run) names the curve (default:
+    """One curve a row of column col (or col(ts)); norm(ts, run) divides it, label(run) names the curve (default:
     the row's liquid), xfun(ts, run) gives the abscissa (default: time x xscale), smooth(ts, y)
     the drawn curve (default: the causal running mean over 1/25 of the run); xmax(run) the
     abscissa each row is drawn to (the axis ends at the largest)."""
@@ -305,7 +305,7 @@ def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time
     fig, ax = plt.subplots(figsize=(6, 4))
     for rid in ids:
         ts = runs[rid]["ts"]
-        y = ts[col] / (norm(ts, runs[rid]) if norm else 1.0)
+        y = (col(ts) if callable(col) else ts[col]) / (norm(ts, runs[rid]) if norm else 1.0)
         lab = label(runs[rid]) if label else _liquid_label(runs[rid]["row"]["liquid"])
         x = xfun(ts, runs[rid]) if xfun else ts["time"] * xscale
         ax.plot(x, smooth(ts, y) if smooth else _smooth(y),
@@ -450,26 +450,28 @@ from ..scenes.measures import IMPACT_WINDOW_S  # noqa: E402
 
 
 def impact_figures(base, name, quick, runs):
-    from ..scenes.measures import impact_curve
+    from ..scenes.measures import impact_curve, impact_series
     gam = _default_rows(runs)
     ids = _tension_rows(runs, "_v1")
     # the stress hump as measured: a trailing mean over IMPACT_WINDOW_S, the same for every
-    # speed, without the touchdown spike (its peak is in the tables: touchdown_spike_sigma_zz)
-    hump = lambda ts, y: impact_curve(ts["time"], y, ts["n_wall_contacts"])  # noqa: E731
+    # speed, without the touchdown spike (its peak is in the tables: touchdown_spike_sigma_zz),
+    # of the interval means where the rows carry them (impact_series)
+    stress = lambda ts: impact_series(ts)[0]  # noqa: E731
+    hump = lambda ts, y: impact_curve(ts["time"], y, impact_series(ts)[1])  # noqa: E731
     window = f"trailing mean over {IMPACT_WINDOW_S * 1e3:g} ms, touchdown spike left out"
     # the runs go on until their fragments settle (tens of D / v): the figures show the impact,
     # touchdown + 2 D / v (the runs' former fixed end)
     speed = lambda r: r["row"]["scene_kwargs"]["speed"]  # noqa: E731
     D = lambda r: r["meta"]["derived"]["scene"]["diameter"]  # noqa: E731
     shown = lambda r: r["summary"]["touchdown_time"] + 2 * D(r) / speed(r)  # noqa: E731
-    _curves(base, "fig4_impact_stress.png", runs, ids, "sigma_zz",
+    _curves(base, "fig4_impact_stress.png", runs, ids, stress,
             "mean vertical stress sigma_zz (Pa)",
             f"Fig. 4: impact at 1 m/s, for each surface tension, to touchdown + 2 D/v\n({window})",
             smooth=hump, xmax=lambda r: shown(r) * 1e3)
     # the inertial scale rho v^2 and the time in units of D / v: curves of all speeds
     # overlay where the impact is inertial, and part where cohesion matters (slow impacts)
     _curves(base, "impact_speed_stress.png", runs,
-            [r for r in ("g072_v05", "g072_v1", "g072_v2", "g072_v4") if r in gam], "sigma_zz",
+            [r for r in ("g072_v05", "g072_v1", "g072_v2", "g072_v4") if r in gam], stress,
             "sigma_zz / (rho v^2) (-)",
             f"impact of a water-wet aggregate at 0.5-4 m/s, in inertial units\n({window})",
             smooth=hump,

@@ -78,6 +78,7 @@ class EngineInfo:
     energy_switch: bool = False    # its energy budget can be switched off (engine.track_energy)
     versions: Callable[[], dict] = field(default=lambda: {})   # its own library versions
     parts: tuple = ()              # the law's optional parts it applies (physics/law/)
+    interval_means: bool = False   # keeps sigma_zz and wall forces as means over a row's steps
 
     def load(self):
         return getattr(importlib.import_module(self.module, __package__), self.cls)
@@ -109,11 +110,11 @@ REGISTRY = {
     "reference": EngineInfo("reference", ".reference_backend", "ReferenceBackend",
                             coulomb=("trial", "elastic"), clip_normal=(True, False),
                             multirate=False, resumable=True, energy_switch=True,
-                            parts=("rolling", "willett")),
+                            parts=("rolling", "willett"), interval_means=True),
     "fast": EngineInfo("fast", ".fast_backend", "FastBackend", coulomb=("trial", "elastic"),
                        clip_normal=(True, False), multirate=False, resumable=True,
                        available=_numba_available, threads="numba", energy_switch=True,
-                       versions=_fast_versions, parts=("rolling", "willett")),
+                       versions=_fast_versions, parts=("rolling", "willett"), interval_means=True),
     "yade": EngineInfo("yade", ".yade_backend", "YadeBackend", coulomb=("elastic",),
                        clip_normal=(True,), multirate=True, resumable=False,
                        available=_yade_available, threads="openmp", versions=_yade_versions,

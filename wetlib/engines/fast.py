@@ -49,6 +49,7 @@ def _keep_openmp_threads():
 
 
 _NO_ROLLING = np.zeros((0, 3))    # the rolling spring's place when the part is off
+_NO_INTERVAL = np.zeros(0)        # the interval sums' place when the scene keeps none
 _POOL_STARTED = False
 _REQUESTED = None
 _SAID = []
@@ -139,8 +140,13 @@ class FastEngine(ReferenceEngine):
         self.rec = np.zeros((npair, 14))
         self.esc = np.zeros((npair, K.ESC_COLUMNS))
         self.eterm = np.zeros((npair, 8))
+        self.szz = np.zeros((npair if self.interval_sums is not None else 0, 3))
         self.formed = np.zeros(npair, dtype=np.int64)
         self.ruptured = np.zeros(npair, dtype=np.int64)
+
+    def keep_interval_means(self):
+        super().keep_interval_means()
+        self.szz = np.zeros((len(self.verlet.i), 3))
 
     def _collect_counts(self):
         if getattr(self, "formed", None) is not None and self.bridges is not None:
@@ -154,7 +160,8 @@ class FastEngine(ReferenceEngine):
 
     def _prm(self):
         return law_vectors(self.p, self.dt, self.delta0, self.bridges, float(self.period_y or 0.0),
-                           0.5 * self.verlet.skin, self.track_energy, self.external_force is not None)
+                           0.5 * self.verlet.skin, self.track_energy, self.external_force is not None,
+                           self.interval_sums is not None)
 
     # ------------------------------------------------------------------- steps
     def step(self):
@@ -194,7 +201,8 @@ class FastEngine(ReferenceEngine):
                 c["m_r"] if self.rolling else _NO_ROLLING, alive, Vb,
                 Rb, lam, d_rupt, self.formed, self.ruptured, self.fj, self.ti, self.tj, self.cflag,
                 self.rec if record else self.rec[:0], self.esc, self.eterm, self.wall_force,
-                self.acc, prm, flg)
+                self.acc, _NO_INTERVAL if self.interval_sums is None else self.interval_sums,
+                self.szz, prm, flg)
             self.step_count += done
             self.time += done * self.dt
             left -= done
@@ -247,7 +255,8 @@ class FastEngine(ReferenceEngine):
         self._last_stale = False
 
 
-def law_vectors(p, dt, delta0, bridges, period_y, half_skin, energy=False, external=False):
+def law_vectors(p, dt, delta0, bridges, period_y, half_skin, energy=False, external=False,
+                interval=False):
     """The compiled kernels' parameter vector `prm` and flag vector `flg` (their slots are
     named in fast_kernels.py), from a run's parameters and its bridge state (None when dry)."""
     mat, liq, num = p.material, p.liquid, p.numerics
@@ -259,7 +268,7 @@ def law_vectors(p, dt, delta0, bridges, period_y, half_skin, energy=False, exter
                     period_y, half_skin, mat.mu_r, mat.eta_r, d0, c2])
     flg = np.array([num.clip_normal, num.coulomb == "elastic", b is not None,
                     b is not None and b.wetted, liq.wet_walls, energy, external,
-                    rolling.needed(p), willett.needed(p)], dtype=np.int64)
+                    rolling.needed(p), willett.needed(p), interval], dtype=np.int64)
     return prm, flg
 
 

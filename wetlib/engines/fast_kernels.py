@@ -6,7 +6,8 @@ The step is two passes, so that any thread count gives bitwise the same result:
 2. a parallel loop over particles sums its pairs in one fixed order (its pairs as i in key
    order, then its pairs as j in key order: the order of the reference's `np.bincount`),
    then integrates as YADE's NewtonIntegrator (leapfrog, damping 0).
-Sums over all pairs (wall forces, energy budget, bridge counts) are serial loops in pair order.
+Sums over all pairs (wall forces, energy budget, bridge counts, the interval stress) are serial
+loops in pair order.
 
 The arithmetic of each term is written in the order of `forces.py` (the NumPy definition),
 so that the two agree to round-off; `tests/test_fast_engine.py` holds them pointwise equal
@@ -40,11 +41,15 @@ _willett_force = njit(cache=True, inline="always", error_model="numpy")(willett.
 (P_DT, P_KN, P_KT, P_GN, P_GT, P_MU, P_XI, P_ETA, P_DELTA0, P_VB0, P_LAMC, P_DRUPT0,
  P_PERIOD, P_HALF_SKIN, P_MU_R, P_ETA_R, P_W_D0, P_W_C2) = range(18)
 # slots of the integer flag vector `flg`
-F_CLIP, F_ELASTIC, F_WET, F_WETTED, F_WET_WALLS, F_ENERGY, F_HAS_EXT, F_ROLLING, F_WILLETT = range(9)
+(F_CLIP, F_ELASTIC, F_WET, F_WETTED, F_WET_WALLS, F_ENERGY, F_HAS_EXT, F_ROLLING, F_WILLETT,
+ F_INTERVAL) = range(10)
 # slots of the energy accumulator `acc` (and of a pair's energy terms `eterm`)
 A_DN, A_DT, A_DL, A_WC, A_WW, A_ET, A_DR, A_ER = range(8)
 # columns of the per-pair energy scratch `esc`
 ESC_COLUMNS = 21
+# slots of the interval sums `sacc` (F_INTERVAL): sum f_z b_z of the contact, capillary and
+# viscous forces over the interval's steps, its steps, then each wall's z force summed
+S_CONTACT, S_CAPILLARY, S_VISCOUS, S_STEPS, S_WALLS = range(5)
 
 
 # ----------------------------------------------------------------------------- force law
@@ -334,12 +339,14 @@ def _rolling_pair(k, i, j, wall, Ri, Rj, n0, n1, n2, spin, wi0, wi1, wi2, wj0, w
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _pair(k, I, J, pos, vel, angvel, radii, inv_m, wpts, wnrm, wvel, u, n_prev, m_r, alive, Vb,
-          Rb, lam, d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, prm, flg, n):
-    """Forces of pair k (on j; i gets the opposite), written into pair arrays only.
+          Rb, lam, d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, szz, prm, flg):
+    """Forces of pair k (on j; i gets the opposite), written into pair arrays only. (At most
+    30 arguments: CPython passes a call with more as *args, which numba cannot inline.)
 
     Returns 0 (no force: fj is not written), 1 (a bridge only) or 2 (a contact, with torques).
     """
     dt, kn, kt = prm[P_DT], prm[P_KN], prm[P_KT]
+    n = pos.shape[0]
     i, j = I[k], J[k]
     wall = j >= n
     Ri = radii[i]
@@ -434,6 +441,12 @@ def _pair(k, I, J, pos, vel, angvel, radii, inv_m, wpts, wnrm, wvel, u, n_prev, 
         esc[k, 5], esc[k, 6], esc[k, 7] = ft0, ft1, ft2
         esc[k, 8], esc[k, 9] = fc, fv
         esc[k, 10] = vn                    # the normal relative velocity before the update
+    if flg[F_INTERVAL] and active:
+        # this pair's terms of sigma_zz V (force on j times the branch's z), as stress_tensor
+        # takes them, for the mean over the output interval
+        szz[k, 0] = (fn * n2 + ft2) * b2
+        szz[k, 1] = (fc * n2) * b2
+        szz[k, 2] = (fv * n2) * b2
     if rec.shape[0] > 0:
         rec[k, 0], rec[k, 1], rec[k, 2], rec[k, 3] = delta, n0, n1, n2
         rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7] = b0, b1, b2, vn
@@ -523,11 +536,13 @@ def _accumulate(flag, eterm, acc, rolling_on):
 @njit(cache=True, parallel=True, error_model="numpy")
 def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii, inv_m, inv_I,
               g_mobile, ext, wpts, wnrm, wvel, ref_pos, ref_wpts, u, n_prev, m_r, alive, Vb, Rb,
-              lam, d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, eterm, wall_force, acc, prm, flg):
+              lam, d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, eterm, wall_force, acc,
+              sacc, szz, prm, flg):
     """Advance up to n_steps; return the steps done (fewer when the neighbour list must be
     rebuilt: something moved more than half the skin since the last build).
 
-    rec (pairs x 14, or 0 rows) receives the last step's pair geometry and forces.
+    rec (pairs x 14, or 0 rows) receives the last step's pair geometry and forces; sacc the
+    interval sums (F_INTERVAL, slots S_*), from the pairs' terms in szz (pairs x 3).
     """
     n = pos.shape[0]
     npair = I.shape[0]
@@ -556,9 +571,16 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
                                   prm[P_KT], dt, n, rolling_on, cflag[k] == 2, eterm[k])
             cflag[k] = _pair(k, I, J, pos, vel, angvel, radii, inv_m, wpts, wnrm, wvel, u,
                              n_prev, m_r, alive, Vb, Rb, lam, d_rupt, formed, ruptured, fj, ti,
-                             tj, cflag, record, esc, prm, flg, n)
+                             tj, cflag, record, esc, szz, prm, flg)
         if fused:
             _accumulate(eflag, eterm, acc, rolling_on)
+        if flg[F_INTERVAL]:
+            for k in range(npair):
+                if cflag[k]:
+                    sacc[S_CONTACT] += szz[k, 0]
+                    sacc[S_CAPILLARY] += szz[k, 1]
+                    sacc[S_VISCOUS] += szz[k, 2]
+            sacc[S_STEPS] += 1.0
         for w in range(nw):
             wall_force[w, 0] = wall_force[w, 1] = wall_force[w, 2] = 0.0
         for q in range(wall_pairs.shape[0]):
@@ -567,6 +589,9 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
             wall_force[w, 0] += fj[k, 0]
             wall_force[w, 1] += fj[k, 1]
             wall_force[w, 2] += fj[k, 2]
+        if flg[F_INTERVAL]:
+            for w in range(nw):
+                sacc[S_WALLS + w] += wall_force[w, 2]
         for p in prange(n):
             f0 = f1 = f2 = 0.0
             t0 = t1 = t2 = 0.0

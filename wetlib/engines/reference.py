@@ -84,6 +84,7 @@ class ReferenceEngine:
         self.external_force = None    # optional (N, 3) applied force, e.g. a tangential push
         self.body_force = None        # optional callable(engine) -> (N, 3), evaluated every step
         self.last = None
+        self.interval_sums = None     # kept by scenes whose collisions are shorter than a row
         self._rebuild()
         self.E0 = None
 
@@ -94,6 +95,25 @@ class ReferenceEngine:
         self.contacts.remap(keys)
         if self.bridges is not None:
             self.bridges.on_rebuild(keys)
+
+    def keep_interval_means(self):
+        """Sum, over every step, the terms of sigma_zz V (contact, capillary, viscous) and each
+        wall's z force, so that an output row can report their means over its interval: a
+        grain's collision (pi sqrt(m / kn), a few us) is shorter than an output interval, which
+        a row's snapshot of one step samples by chance."""
+        self.interval_sums = np.zeros(4 + len(self.walls))
+
+    def take_interval_means(self):
+        """(sum f_z b_z of each part, each wall's z force), each the mean over the steps
+        since the last call; None without steps or without keep_interval_means. Resets."""
+        s = self.interval_sums
+        if s is None or s[3] == 0:
+            return None
+        steps = s[3]
+        out = {"contact": s[0] / steps, "capillary": s[1] / steps, "viscous": s[2] / steps,
+               "walls": s[4:] / steps}
+        s[:] = 0.0
+        return out
 
     def set_gravity(self, g):
         self.g = np.asarray(g, dtype=float)
@@ -163,6 +183,8 @@ class ReferenceEngine:
         torque = pair_sum(ic, jc, ti, tj, M)
         self.wall_force = force[n:]
         self.last = dict(g=g, c=c, fn=fn, ft=ft, fc=fc, fv=fv)
+        if self.interval_sums is not None:
+            self._add_interval(g, c, fn, ft, fc, fv)
         # leapfrog, as NewtonIntegrator with damping 0
         if self.external_force is not None:
             force[:n] += self.external_force
@@ -176,6 +198,19 @@ class ReferenceEngine:
         self.walls.advance(dt)
         self.time += dt
         self.step_count += 1
+
+    def _add_interval(self, g, c, fn, ft, fc, fv):
+        """This step's terms of sigma_zz V and its wall forces, into the interval sums (each
+        term as stress_tensor takes it: the force on j times the branch's z)."""
+        s, nz, bz = self.interval_sums, g.n[:, 2], g.branch[:, 2]
+        f_contact = fn * nz
+        f_contact[c] += ft[:, 2]
+        s[0] += dot(f_contact, bz)
+        if fc is not None:
+            s[1] += dot(fc * nz, bz)
+            s[2] += dot(fv * nz, bz)
+        s[3] += 1.0
+        s[4:] += self.wall_force[:, 2]
 
     def _rolling(self, c, g, fn_c, wj, dt):
         """The rolling part on the contacts c: (torque on j, w_i - w_j before the update, k_r)."""

@@ -29,6 +29,8 @@ class ReferenceBackend:
         self.delta0 = self.engine.delta0
         if spec.wet:
             self.engine.wet()
+        if spec.interval_stress:
+            self.engine.keep_interval_means()
         self.engine.energies()       # fixes the budget's initial total
 
     @property
@@ -45,6 +47,10 @@ class ReferenceBackend:
 
     def advance(self, n_steps):
         self.engine.run(n_steps)
+
+    def interval_means(self):
+        """The means over the steps since the last call (ReferenceEngine.take_interval_means)."""
+        return self.engine.take_interval_means()
 
     def set_wall_speed_factor(self, f):
         """Moving walls at f x their nominal velocity (the compression plate's ramp)."""

@@ -35,6 +35,9 @@ class SceneSpec:
     period_y: float = None
     z_ref: float = 0.0                  # potential energy datum (the bed's top)
     stress_volume: str = "hull"         # V of eq. 5: convex hull of the mobile grains
+    # rows also carry sigma_zz and the wall forces as means over their interval, not only the
+    # snapshot of its last step (the impact: a grain's collision is shorter than an interval)
+    interval_stress: bool = False
     focus_time: float = None            # a snapshot is taken here too (force-chain picture)
     wall_ramp_time: float = 0.0         # moving walls reach their speed linearly over this time
     info: dict = field(default_factory=dict)   # scene-level derived numbers for params.json

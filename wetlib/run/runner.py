@@ -90,12 +90,28 @@ def derived_quantities(spec: SceneSpec, be):
 
 
 def row_measures(spec: SceneSpec, be, volume_fixed=None):
-    """One output row from the backend's current frame."""
-    return frame_measures(spec, be.frame(), volume_fixed)
+    """One output row from the backend's current frame (and the interval that ends here)."""
+    return frame_measures(spec, be.frame(), volume_fixed, interval_means(spec, be))
 
 
-def frame_measures(spec: SceneSpec, fr, volume_fixed=None):
-    """One output row from one frame (the scene adds its own measures)."""
+def keeps_interval_means(spec: SceneSpec, be) -> bool:
+    """Whether this run's rows carry interval means: the scene asks, and the engine keeps them
+    (EngineInfo.interval_means); YADE's rows carry the snapshot alone."""
+    from ..engines.backends import info
+    return spec.interval_stress and info(be.name).interval_means
+
+
+def interval_means(spec: SceneSpec, be):
+    """The means over the steps since the last row ({} before any step), or None where the
+    run keeps none. Call once a row: it starts the next interval."""
+    if not keeps_interval_means(spec, be):
+        return None
+    return be.interval_means() or {}
+
+
+def frame_measures(spec: SceneSpec, fr, volume_fixed=None, interval=None):
+    """One output row from one frame (the scene adds its own measures); interval: the means
+    over the interval that ends at this frame (interval_means)."""
     pos, vel, radii, fixed, inter = fr.pos, fr.vel, fr.radii, fr.fixed, fr.pairs
     row = {"time": fr.time, "step": fr.step}
     if spec.stress_volume == "hull":
@@ -110,6 +126,8 @@ def frame_measures(spec: SceneSpec, fr, volume_fixed=None):
     for w, ws in enumerate(spec.walls):
         row[f"F_{ws.name}_z"] = float(wf[w][2]) if len(wf) else 0.0
         row[f"F_{ws.name}_x"] = float(wf[w][0]) if len(wf) else 0.0
+    if interval is not None:
+        row.update(_interval_columns(spec, interval, row.get("volume")))
     row.update(measures.counts(inter, len(pos), fr.n_bridges))
     row["bridges_formed"], row["bridges_ruptured"] = fr.bridges_formed, fr.bridges_ruptured
     g_norm = float(np.linalg.norm(spec.gravity))
@@ -120,6 +138,20 @@ def frame_measures(spec: SceneSpec, fr, volume_fixed=None):
     for measure in spec.row_measures:
         row.update(measure(spec, fr))
     return row
+
+
+def _interval_columns(spec, interval, V):
+    """sigma_zz (total and parts) and the walls' z forces as means over the row's interval
+    (NaN for the first row, which closes no interval)."""
+    nan = float("nan")
+    out = {}
+    if V is not None:
+        parts = [interval[p] / V if interval else nan for p in measures.PARTS]
+        out["sigma_zz_interval"] = parts[0] + parts[1] + parts[2]
+        out.update({f"sigma_zz_interval_{p}": v for p, v in zip(measures.PARTS, parts)})
+    for w, ws in enumerate(spec.walls):
+        out[f"F_{ws.name}_z_interval"] = float(interval["walls"][w]) if interval else nan
+    return out
 
 
 class EnergyGuard:
@@ -265,7 +297,7 @@ def simulate(spec: SceneSpec, be, on_row=None, label=None, keeper=None, extra=No
         be.advance(k_out)
         stepping += time.perf_counter() - t_a
         fr = be.frame()
-        rows.append(frame_measures(spec, fr))
+        rows.append(frame_measures(spec, fr, interval=interval_means(spec, be)))
         guard.check(rows[-1], fr)
         if on_row:
             on_row(r, fr)

@@ -133,7 +133,7 @@ def impact(params: Params, n=150, seed=0, speed=1.0, duration=None, output_dt=1e
                      summarize=_impact_summary, at_rest=settled,
                      vel=vel, walls=[WallSpec((0, 0, 0), (0, 0, 1), name="ground")],
                      gravity=(0, 0, -9.81), z_ref=0.0, focus_time=t_hit + 0.04 * D / speed,
-                     info=info, row_measures=(_impact_row,))
+                     info=info, row_measures=(_impact_row,), interval_stress=True)
 
 
 PREPARATIONS = ("settled", "wetted_at_release")
@@ -277,9 +277,16 @@ def _compression_row(spec, fr):
 
 def _impact_summary(spec, rows):
     """The impact stress measured causally (touchdown, its spike apart, the hump after it),
-    and whether the fragments had settled when the run ended."""
-    out = measures.impact_stress([r["time"] for r in rows], [r.get("sigma_zz", np.nan) for r in rows],
-                                 [r.get("n_wall_contacts", 0) for r in rows])
+    from the interval means where the rows have them (else the snapshots), and whether the
+    fragments had settled when the run ended."""
+    columns = {k: [r.get(k, np.nan) for r in rows] for k in rows[-1]}
+    sigma, touching, sampling = measures.impact_series(columns)
+    out = measures.impact_stress(columns["time"], sigma, touching)
+    out["impact_stress_sampling"] = sampling
+    if sampling != "snapshot":
+        # the snapshots' numbers beside them, to show what sampling one step a row did
+        snap = measures.impact_stress(columns["time"], *measures.impact_series(columns, "snapshot")[:2])
+        out.update({f"{k}_snapshot": v for k, v in snap.items() if "sigma" in k})
     if spec is not None and all(k in rows[-1] for k in FRAGMENT_COUNTS):
         out["fragments_settled"] = bool(spec.at_rest is not None and spec.at_rest(spec, rows))
         # the fragments read over the last window (median), not at the last row alone, which

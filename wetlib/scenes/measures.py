@@ -65,6 +65,21 @@ def _touchdown(t, n_wall_contacts, spike_s):
     return touched[0], (t >= t0) & (t <= t0 + spike_s)
 
 
+def impact_series(columns, sampling=None):
+    """(sigma_zz, touching, sampling) of an impact's rows, from a mapping of column names to
+    series (a time series table): the means over each row's interval where the rows carry them
+    (touching from the first step with a ground force), else the snapshots of each row's last
+    step (touching from the first row with a ground contact). sampling: ask for one."""
+    if sampling is None:
+        sampling = "interval_mean" if "sigma_zz_interval" in columns else "snapshot"
+    if sampling == "interval_mean":
+        return (np.asarray(columns["sigma_zz_interval"], float),
+                np.abs(np.nan_to_num(np.asarray(columns["F_ground_z_interval"], float))) > 0,
+                sampling)
+    return (np.asarray(columns["sigma_zz"], float), np.asarray(columns["n_wall_contacts"]) > 0,
+            sampling)
+
+
 def impact_curve(t, sigma, n_wall_contacts, window_s=IMPACT_WINDOW_S, spike_s=IMPACT_SPIKE_S):
     """The impact stress as the figures draw it: a trailing mean over window_s of sigma_zz
     without the touchdown spike's samples (whose peak impact_stress reports apart)."""
