@@ -171,7 +171,7 @@ def test_thread_count_gives_bitwise_identical_results():
     # the energy budget too: its sums run serially in pair order, whatever the threads
     assert one[4] == two[4] and one[4]["D_normal"] > 0
     walls = one[5].pop("walls"), two[5].pop("walls")
-    assert one[5] == two[5] and one[5]["contact"] != 0 and np.array_equal(*walls)
+    assert one[5] == two[5] and one[5]["sigma_V"] != 0 and np.array_equal(*walls)
 
 
 def test_wet_compression_1000_grains_agrees_with_reference():
@@ -237,6 +237,44 @@ def test_fast_engine_leaves_yade_openmp_threads_alone():
     finally:
         fast.set_threads(1)
     assert ctypes.CDLL(gomp).omp_get_max_threads() == before == int(os.environ["OMP_NUM_THREADS"])
+
+
+def _state_after(spec, steps, chunk):
+    be = backends.make_backend(spec, "fast")
+    for _ in range(steps // chunk):
+        be.advance(chunk)
+    e = be.engine
+    return e.pos.copy(), e.vel.copy(), e.angvel.copy(), dict(be.frame().energy_budget), be
+
+
+@pytest.mark.parametrize("scene", ["column", "impact_4m_s"])
+def test_idle_pairs_left_out_give_the_same_bits(scene):
+    """The pair pass leaves out the pairs apart by more than half the skin (no bridge, no
+    spring) until something has moved a quarter skin; a recorded step visits every pair. So
+    a run advanced one step at a time (each step recorded) visits every pair every step, and
+    one advanced in long calls leaves the idle ones out: bit for bit the same, in a column
+    (fixed bed, wall, periodic y, bridges) and an impact at 4 m/s (fast approach: a contact
+    the filter missed would change the bits)."""
+    from wetlib import scenes
+    p = Params(liquid=Liquid(gamma_s=0.072), numerics=Numerics(dt=8e-8))
+    if scene == "column":
+        spec = scenes.column(p, n=120, aspect=2.0, duration=0.01, output_dt=1e-3)
+    else:
+        spec = scenes.impact(p, n=60, speed=4.0, duration=1.0)
+        pos = spec.pos.copy()
+        pos[:, 2] -= np.min(pos[:, 2] - spec.radii) - 2e-5    # touches after 60 steps
+        spec = replace(spec, pos=pos)
+    steps = 2000
+    *whole, be = _state_after(spec, steps, steps)
+    *stepwise, _ = _state_after(spec, steps, 1)
+    for a, b in zip(whole[:3], stepwise[:3]):
+        assert np.array_equal(a, b)
+    assert whole[3] == stepwise[3]
+    # the scene has idle pairs to leave out: apart by more than half the skin, no bridge
+    e = be.engine
+    g = e.geometry()
+    idle = (g.delta > 0.5 * e.verlet.skin) & (e.cflag == 0) & ~e.bridges.table["alive"]
+    assert idle.sum() > 0.2 * len(idle)
 
 
 def test_python_side_force_path_agrees_with_reference():

@@ -46,9 +46,6 @@ def test_an_interval_of_one_step_is_its_snapshot(engine):
     scale = np.abs(snap).max()
     assert scale > 0 and np.max(np.abs(mean - snap)) <= 1e-12 * scale   # sum order only
     assert np.array_equal(_col(rows, "F_ground_z_interval"), _col(rows, "F_ground_z"))
-    for part in measures.PARTS:
-        assert np.max(np.abs(_col(rows, f"sigma_zz_interval_{part}")
-                             - _col(rows, f"sigma_zz_{part}"))) <= 1e-12 * scale
 
 
 @pytest.mark.parametrize("engine", ["reference", "fast"])
@@ -78,7 +75,7 @@ def test_fast_and_reference_interval_means_agree_to_round_off():
         pytest.skip("numba is not installed")
     spec = _impact(25, steps=1500)
     a, b = _rows(spec, "reference"), _rows(spec, "fast")
-    for key in ("sigma_zz_interval", "sigma_zz_interval_capillary", "F_ground_z_interval"):
+    for key in ("sigma_zz_interval", "F_ground_z_interval"):
         x, y = _col(a, key), _col(b, key)
         assert np.max(np.abs(x - y)) <= 1e-9 * np.abs(x).max(), key
 

@@ -140,13 +140,8 @@ class FastEngine(ReferenceEngine):
         self.rec = np.zeros((npair, 14))
         self.esc = np.zeros((npair, K.ESC_COLUMNS))
         self.eterm = np.zeros((npair, 8))
-        self.szz = np.zeros((npair if self.interval_sums is not None else 0, 3))
         self.formed = np.zeros(npair, dtype=np.int64)
         self.ruptured = np.zeros(npair, dtype=np.int64)
-
-    def keep_interval_means(self):
-        super().keep_interval_means()
-        self.szz = np.zeros((len(self.verlet.i), 3))
 
     def _collect_counts(self):
         if getattr(self, "formed", None) is not None and self.bridges is not None:
@@ -202,7 +197,7 @@ class FastEngine(ReferenceEngine):
                 Rb, lam, d_rupt, self.formed, self.ruptured, self.fj, self.ti, self.tj, self.cflag,
                 self.rec if record else self.rec[:0], self.esc, self.eterm, self.wall_force,
                 self.acc, _NO_INTERVAL if self.interval_sums is None else self.interval_sums,
-                self.szz, prm, flg)
+                prm, flg)
             self.step_count += done
             self.time += done * self.dt
             left -= done

@@ -47,9 +47,9 @@ _willett_force = njit(cache=True, inline="always", error_model="numpy")(willett.
 A_DN, A_DT, A_DL, A_WC, A_WW, A_ET, A_DR, A_ER = range(8)
 # columns of the per-pair energy scratch `esc`
 ESC_COLUMNS = 21
-# slots of the interval sums `sacc` (F_INTERVAL): sum f_z b_z of the contact, capillary and
-# viscous forces over the interval's steps, its steps, then each wall's z force summed
-S_CONTACT, S_CAPILLARY, S_VISCOUS, S_STEPS, S_WALLS = range(5)
+# slots of the interval sums `sacc` (F_INTERVAL): sum f_z b_z (sigma_zz V) over the interval's
+# steps, its steps, then each wall's z force summed
+S_SIGMA_V, S_STEPS, S_WALLS = range(3)
 
 
 # ----------------------------------------------------------------------------- force law
@@ -339,7 +339,7 @@ def _rolling_pair(k, i, j, wall, Ri, Rj, n0, n1, n2, spin, wi0, wi1, wi2, wj0, w
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _pair(k, I, J, pos, vel, angvel, radii, inv_m, wpts, wnrm, wvel, u, n_prev, m_r, alive, Vb,
-          Rb, lam, d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, szz, prm, flg):
+          Rb, lam, d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, prm, flg):
     """Forces of pair k (on j; i gets the opposite), written into pair arrays only. (At most
     30 arguments: CPython passes a call with more as *args, which numba cannot inline.)
 
@@ -441,12 +441,6 @@ def _pair(k, I, J, pos, vel, angvel, radii, inv_m, wpts, wnrm, wvel, u, n_prev, 
         esc[k, 5], esc[k, 6], esc[k, 7] = ft0, ft1, ft2
         esc[k, 8], esc[k, 9] = fc, fv
         esc[k, 10] = vn                    # the normal relative velocity before the update
-    if flg[F_INTERVAL] and active:
-        # this pair's terms of sigma_zz V (force on j times the branch's z), as stress_tensor
-        # takes them, for the mean over the output interval
-        szz[k, 0] = (fn * n2 + ft2) * b2
-        szz[k, 1] = (fc * n2) * b2
-        szz[k, 2] = (fv * n2) * b2
     if rec.shape[0] > 0:
         rec[k, 0], rec[k, 1], rec[k, 2], rec[k, 3] = delta, n0, n1, n2
         rec[k, 4], rec[k, 5], rec[k, 6], rec[k, 7] = b0, b1, b2, vn
@@ -533,16 +527,64 @@ def _accumulate(flag, eterm, acc, rolling_on):
         acc[A_ER] = E_r
 
 
+@njit(cache=True, error_model="numpy")
+def _interval_sum(I, J, pos, radii, wpts, wnrm, fj, cflag, sacc):
+    """This step's sum f_z l_z (sigma_zz V: the force on j, the branch as the pair pass takes
+    it) over the pairs with a force, in pair order, into the interval sums. Read back from the
+    pair forces after the pass, so that a run without interval means pays nothing per pair."""
+    n = pos.shape[0]
+    s = 0.0
+    for k in range(I.shape[0]):
+        if cflag[k]:
+            i, j = I[k], J[k]
+            if j >= n:
+                delta, n0, n1, n2 = _wall_gap(i, j - n, pos, radii[i], wpts, wnrm)
+                b2 = (radii[i] + delta) * n2
+            else:
+                b2 = pos[j, 2] - pos[i, 2]      # z is never periodic
+            s += fj[k, 2] * b2
+    sacc[S_SIGMA_V] += s
+    sacc[S_STEPS] += 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def _near_pairs(I, J, pos, radii, wpts, wnrm, cflag, alive, fj, eflag, act, margin, prm, flg):
+    """The pairs the pair pass must visit until the grains and walls have moved margin / 2
+    since now: every pair but those apart by more than `margin`, without a bridge and without
+    a spring (cflag 0), which cannot touch before then and so carry no force. Their force
+    stays the zero their last pass wrote (set again here), their energy flag 0. Returns how
+    many pairs are in act[:]."""
+    n = pos.shape[0]
+    na = 0
+    for k in range(I.shape[0]):
+        i, j = I[k], J[k]
+        near = cflag[k] != 0 or (flg[F_WET] != 0 and alive[k])
+        if not near:
+            if j >= n:
+                near = _wall_gap(i, j - n, pos, radii[i], wpts, wnrm)[0] <= margin * (1.0 + 1e-9)
+            else:
+                d0, d1, d2 = _separation(i, j, pos, prm[P_PERIOD])
+                rm = radii[i] + radii[j] + margin
+                near = d0 * d0 + d1 * d1 + d2 * d2 <= rm * rm * (1.0 + 1e-9)
+        if near:
+            act[na] = k
+            na += 1
+        else:
+            fj[k, 0] = fj[k, 1] = fj[k, 2] = 0.0
+            eflag[k] = 0
+    return na
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii, inv_m, inv_I,
               g_mobile, ext, wpts, wnrm, wvel, ref_pos, ref_wpts, u, n_prev, m_r, alive, Vb, Rb,
               lam, d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, eterm, wall_force, acc,
-              sacc, szz, prm, flg):
+              sacc, prm, flg):
     """Advance up to n_steps; return the steps done (fewer when the neighbour list must be
     rebuilt: something moved more than half the skin since the last build).
 
     rec (pairs x 14, or 0 rows) receives the last step's pair geometry and forces; sacc the
-    interval sums (F_INTERVAL, slots S_*), from the pairs' terms in szz (pairs x 3).
+    interval sums (F_INTERVAL, slots S_*).
     """
     n = pos.shape[0]
     npair = I.shape[0]
@@ -552,18 +594,39 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
     disp2 = np.zeros(n)
     eflag = np.zeros(npair, dtype=np.int64)     # the pair flags of the step whose budget is added
     rolling_on = flg[F_ROLLING] != 0
+    # the idle pairs left out (_near_pairs): those apart by more than half the skin, until
+    # something has moved a quarter skin since they were picked; the same bits as visiting them
+    margin = prm[P_HALF_SKIN]
+    act = np.empty(npair, dtype=np.int64)
+    every = np.arange(npair)
+    near_pos = pos.copy()
+    near_wpts = wpts.copy()
+    near2 = np.zeros(n)
+    na = -1
     for step in range(n_steps):
         # rebuild check: max particle displacement + max wall displacement > skin / 2
         m2 = 0.0
+        mn2 = 0.0
         for p in range(n):
             m2 = max(m2, disp2[p])
+            mn2 = max(mn2, near2[p])
         if math.sqrt(m2) + _wall_shift(wpts, ref_wpts) > prm[P_HALF_SKIN]:
             break
+        if na < 0 or math.sqrt(mn2) + _wall_shift(wpts, near_wpts) > 0.5 * margin:
+            na = _near_pairs(I, J, pos, radii, wpts, wnrm, cflag, alive, fj, eflag, act,
+                             margin, prm, flg)
+            near_pos[:, :] = pos
+            near_wpts[:, :] = wpts
+            near2[:] = 0.0
         record = rec if step == n_steps - 1 else rec[:0]
+        # a recorded step visits every pair (the frames read every pair's geometry)
+        order = every if record.shape[0] > 0 else act
+        visit = npair if record.shape[0] > 0 else na
         # the budget of the step before, fused into this pair pass: its velocities are final
         # now and its pair forces not yet overwritten (one pass over the pairs, not two)
         fused = flg[F_ENERGY] != 0 and step > 0
-        for k in prange(npair):
+        for q in prange(visit):
+            k = order[q]
             if fused:
                 eflag[k] = cflag[k]
                 if cflag[k]:
@@ -571,16 +634,11 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
                                   prm[P_KT], dt, n, rolling_on, cflag[k] == 2, eterm[k])
             cflag[k] = _pair(k, I, J, pos, vel, angvel, radii, inv_m, wpts, wnrm, wvel, u,
                              n_prev, m_r, alive, Vb, Rb, lam, d_rupt, formed, ruptured, fj, ti,
-                             tj, cflag, record, esc, szz, prm, flg)
+                             tj, cflag, record, esc, prm, flg)
         if fused:
             _accumulate(eflag, eterm, acc, rolling_on)
-        if flg[F_INTERVAL]:
-            for k in range(npair):
-                if cflag[k]:
-                    sacc[S_CONTACT] += szz[k, 0]
-                    sacc[S_CAPILLARY] += szz[k, 1]
-                    sacc[S_VISCOUS] += szz[k, 2]
-            sacc[S_STEPS] += 1.0
+        if flg[F_INTERVAL]:      # before the positions move: the branches of this pass
+            _interval_sum(I, J, pos, radii, wpts, wnrm, fj, cflag, sacc)
         for w in range(nw):
             wall_force[w, 0] = wall_force[w, 1] = wall_force[w, 2] = 0.0
         for q in range(wall_pairs.shape[0]):
@@ -634,6 +692,10 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
             e1 = pos[p, 1] - ref_pos[p, 1]
             e2 = pos[p, 2] - ref_pos[p, 2]
             disp2[p] = e0 * e0 + e1 * e1 + e2 * e2
+            e0 = pos[p, 0] - near_pos[p, 0]
+            e1 = pos[p, 1] - near_pos[p, 1]
+            e2 = pos[p, 2] - near_pos[p, 2]
+            near2[p] = e0 * e0 + e1 * e1 + e2 * e2
         for w in range(nw):
             wpts[w, 0] += wvel[w, 0] * dt
             wpts[w, 1] += wvel[w, 1] * dt

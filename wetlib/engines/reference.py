@@ -97,21 +97,19 @@ class ReferenceEngine:
             self.bridges.on_rebuild(keys)
 
     def keep_interval_means(self):
-        """Sum, over every step, the terms of sigma_zz V (contact, capillary, viscous) and each
-        wall's z force, so that an output row can report their means over its interval: a
-        grain's collision (pi sqrt(m / kn), a few us) is shorter than an output interval, which
-        a row's snapshot of one step samples by chance."""
-        self.interval_sums = np.zeros(4 + len(self.walls))
+        """Sum, over every step, sigma_zz V (sum f_z l_z over the pairs) and each wall's z force,
+        so that an output row can report their means over its interval: a grain's collision
+        (pi sqrt(m / kn), a few us) is shorter than an output interval, which a row's snapshot
+        of one step samples by chance."""
+        self.interval_sums = np.zeros(2 + len(self.walls))
 
     def take_interval_means(self):
-        """(sum f_z b_z of each part, each wall's z force), each the mean over the steps
+        """{sigma_V: sum f_z l_z, walls: each wall's z force}, each the mean over the steps
         since the last call; None without steps or without keep_interval_means. Resets."""
         s = self.interval_sums
-        if s is None or s[3] == 0:
+        if s is None or s[1] == 0:
             return None
-        steps = s[3]
-        out = {"contact": s[0] / steps, "capillary": s[1] / steps, "viscous": s[2] / steps,
-               "walls": s[4:] / steps}
+        out = {"sigma_V": s[0] / s[1], "walls": s[2:] / s[1]}
         s[:] = 0.0
         return out
 
@@ -184,7 +182,7 @@ class ReferenceEngine:
         self.wall_force = force[n:]
         self.last = dict(g=g, c=c, fn=fn, ft=ft, fc=fc, fv=fv)
         if self.interval_sums is not None:
-            self._add_interval(g, c, fn, ft, fc, fv)
+            self._add_interval(g, fj)
         # leapfrog, as NewtonIntegrator with damping 0
         if self.external_force is not None:
             force[:n] += self.external_force
@@ -199,18 +197,13 @@ class ReferenceEngine:
         self.time += dt
         self.step_count += 1
 
-    def _add_interval(self, g, c, fn, ft, fc, fv):
-        """This step's terms of sigma_zz V and its wall forces, into the interval sums (each
-        term as stress_tensor takes it: the force on j times the branch's z)."""
-        s, nz, bz = self.interval_sums, g.n[:, 2], g.branch[:, 2]
-        f_contact = fn * nz
-        f_contact[c] += ft[:, 2]
-        s[0] += dot(f_contact, bz)
-        if fc is not None:
-            s[1] += dot(fc * nz, bz)
-            s[2] += dot(fv * nz, bz)
-        s[3] += 1.0
-        s[4:] += self.wall_force[:, 2]
+    def _add_interval(self, g, fj):
+        """This step's sum f_z l_z (the force on j, its branch) and its wall forces, into the
+        interval sums."""
+        s = self.interval_sums
+        s[0] += dot(fj[:, 2], g.branch[:, 2])
+        s[1] += 1.0
+        s[2:] += self.wall_force[:, 2]
 
     def _rolling(self, c, g, fn_c, wj, dt):
         """The rolling part on the contacts c: (torque on j, w_i - w_j before the update, k_r)."""

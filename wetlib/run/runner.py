@@ -141,14 +141,12 @@ def frame_measures(spec: SceneSpec, fr, volume_fixed=None, interval=None):
 
 
 def _interval_columns(spec, interval, V):
-    """sigma_zz (total and parts) and the walls' z forces as means over the row's interval
-    (NaN for the first row, which closes no interval)."""
+    """sigma_zz and the walls' z forces as means over the row's interval (NaN for the first
+    row, which closes no interval)."""
     nan = float("nan")
     out = {}
     if V is not None:
-        parts = [interval[p] / V if interval else nan for p in measures.PARTS]
-        out["sigma_zz_interval"] = parts[0] + parts[1] + parts[2]
-        out.update({f"sigma_zz_interval_{p}": v for p, v in zip(measures.PARTS, parts)})
+        out["sigma_zz_interval"] = interval["sigma_V"] / V if interval else nan
     for w, ws in enumerate(spec.walls):
         out[f"F_{ws.name}_z_interval"] = float(interval["walls"][w]) if interval else nan
     return out
