@@ -107,7 +107,7 @@ def test_rows_without_interval_means_are_read_as_snapshots():
     s = scenes._impact_summary(None, rows)
     assert s["impact_stress_sampling"] == "snapshot"
     assert s["touchdown_time"] == pytest.approx(1e-3)
-    assert not any(k.endswith("_snapshot") for k in s)
+    assert s["hump_sigma_zz_snapshot"] == s["hump_sigma_zz"]
 
 
 def test_only_the_impact_keeps_interval_sums():

@@ -25,7 +25,7 @@ UNITS = {"peak_sigma_zz": "Pa", "plateau_sigma_zz": "Pa", "time_of_peak": "s",
          "settled_n_singles": "grains", "settled_n_clusters": "-",
          "bridges_ruptured": "-", "max_energy_budget_error": "-",
          "touchdown_spike_sigma_zz": "Pa", "hump_sigma_zz": "Pa", "hump_sigma_zz_half_window": "Pa",
-         "hump_sigma_zz_twice_window": "Pa"}
+         "hump_sigma_zz_twice_window": "Pa", "hump_sigma_zz_snapshot": "Pa"}
 SIZES = ((False, "study size"), (True, "QUICK size"))
 
 

@@ -480,11 +480,12 @@ def impact_figures(base, name, quick, runs):
             xfun=lambda ts, r: ts["time"] * speed(r) / D(r), xmax=lambda r: shown(r) * speed(r) / D(r),
             xlabel="time x v / D (-)")
     extra = _engine_twins(base, name, runs, "sigma_zz", "sigma_zz (Pa), running mean")
-    # the hump first (drawn), then its sensitivity to the window, the spike apart, and the
-    # centred-filter peak the committed summaries were first measured with (table only)
+    # the hump first (drawn), then its sensitivity to the window and to the sampling (the
+    # snapshot's hump), the spike apart, and the centred-filter peak the committed summaries
+    # were first measured with (table only)
     _ensemble(base, name, runs, ("hump_sigma_zz", "hump_sigma_zz_half_window",
-                                 "hump_sigma_zz_twice_window", "touchdown_spike_sigma_zz",
-                                 "peak_sigma_zz"),
+                                 "hump_sigma_zz_twice_window", "hump_sigma_zz_snapshot",
+                                 "touchdown_spike_sigma_zz", "peak_sigma_zz"),
               f"stress hump (Pa), {IMPACT_WINDOW_S * 1e3:g} ms trailing mean",
               "impact at 1 m/s: the stress hump over packings (seeds)")
     _fragment_figure(base, runs)
@@ -738,10 +739,12 @@ def _ensemble(base, name, runs, measures, ylabel, title, ids=None, x="gamma_s", 
         if ids is not None and re.sub(r"_s\d+$", "", rid) not in ids:
             continue
         kw = {k: v for k, v in r["row"]["scene_kwargs"].items() if k != "seed"}
-        # never mix engines or model versions (a stale row run on another engine stays apart)
+        # never mix engines, model versions or an impact's stress sampling (a stale row run on
+        # another engine stays apart; interval means and snapshots are two measures)
         stamp = r["summary"].get("row_stamp", {})
         key = json.dumps({"liquid": r["row"]["liquid"], "scene": kw, "engine": r["meta"]["backend"],
-                          "model": stamp.get("model_version")}, sort_keys=True)
+                          "model": stamp.get("model_version"),
+                          "sampling": r["summary"].get("impact_stress_sampling")}, sort_keys=True)
         groups.setdefault(key, []).append(rid)
     rows = []
     for key, members in groups.items():

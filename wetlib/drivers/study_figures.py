@@ -28,7 +28,7 @@ SCENE_MEASURES = {
     "impact": ["settled_largest_fragment", "settled_n_singles", "settled_n_clusters",
                "touchdown_spike_sigma_zz",
                "hump_sigma_zz", "hump_sigma_zz_half_window", "hump_sigma_zz_twice_window",
-               "bridges_ruptured"],
+               "hump_sigma_zz_snapshot", "bridges_ruptured"],
     "column": ["final_runout", "final_height_over_H0", "peak_E_cx_over_Ep0", "final_E_k_over_Ep0"],
 }
 SCENE_SERIES = {"compression": ["sigma_zz"], "impact": ["F_ground_z", "largest_fragment"],

@@ -283,10 +283,11 @@ def _impact_summary(spec, rows):
     sigma, touching, sampling = measures.impact_series(columns)
     out = measures.impact_stress(columns["time"], sigma, touching)
     out["impact_stress_sampling"] = sampling
-    if sampling != "snapshot":
-        # the snapshots' numbers beside them, to show what sampling one step a row did
-        snap = measures.impact_stress(columns["time"], *measures.impact_series(columns, "snapshot")[:2])
-        out.update({f"{k}_snapshot": v for k, v in snap.items() if "sigma" in k})
+    # the snapshots' numbers beside (the same where the rows hold snapshots only), to show
+    # what sampling one step a row did
+    snap = (dict(out) if sampling == "snapshot" else
+            measures.impact_stress(columns["time"], *measures.impact_series(columns, "snapshot")[:2]))
+    out.update({f"{k}_snapshot": v for k, v in snap.items() if "sigma" in k})
     if spec is not None and all(k in rows[-1] for k in FRAGMENT_COUNTS):
         out["fragments_settled"] = bool(spec.at_rest is not None and spec.at_rest(spec, rows))
         # the fragments read over the last window (median), not at the last row alone, which
