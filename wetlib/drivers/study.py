@@ -294,10 +294,10 @@ def _save(fig, path):
 
 def _curves(base, fname, runs, ids, col, ylabel, title, xscale=1e3, xlabel="time (ms)", norm=None,
             label=None, xfun=None, smooth=None, xmax=None):
-    """One curve a row of column col (or col(ts)); norm(ts, run) divides it, label(run) names the curve (default:
-    the row's liquid), xfun(ts, run) gives the abscissa (default: time x xscale), smooth(ts, y)
-    the drawn curve (default: the causal running mean over 1/25 of the run); xmax(run) the
-    abscissa each row is drawn to (the axis ends at the largest)."""
+    """One curve a row of column col (or col(ts)); norm(ts, run) divides it, label(run) names
+    the curve (default: the row's liquid), xfun(ts, run) gives the abscissa (default: time x
+    xscale), smooth(ts, y) the drawn curve (default: the causal running mean over 1/25 of the
+    run); xmax(run) the abscissa each row is drawn to (the axis ends at the largest)."""
     ids = [rid for rid in ids if rid in runs]
     if not ids:          # none of its rows has run yet: no empty figure
         return
