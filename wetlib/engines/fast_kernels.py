@@ -597,8 +597,12 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
     # the idle pairs left out (_near_pairs): those apart by more than half the skin, until
     # something has moved a quarter skin since they were picked; the same bits as visiting them
     margin = prm[P_HALF_SKIN]
-    act = np.empty(npair, dtype=np.int64)
-    every = np.arange(npair)
+    # unsigned, as prange's own index: numba then indexes without the negative-index test it
+    # adds for a signed index taken from an array (about 60 instructions a pair, measured)
+    act = np.empty(npair, dtype=np.uint64)
+    every = np.empty(npair, dtype=np.uint64)
+    for q in range(npair):
+        every[q] = q
     near_pos = pos.copy()
     near_wpts = wpts.copy()
     near2 = np.zeros(n)
