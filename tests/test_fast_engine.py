@@ -114,6 +114,12 @@ CASES.update({f"{name}_willett": dict(CASES[name], liquid=replace(CASES[name]["l
                                                                     capillary="willett"))
               for name in ("bridged_pair_separating", "sphere_on_moving_wet_wall",
                            "periodic_trio_on_fixed_sphere")})
+# and with liquid migration (physics/law/migration.py): a bridge that breaks and its liquid
+# on the films, a wall's bridge, the periodic trio's bridges forming from films
+CASES.update({f"{name}_migration": dict(CASES[name], liquid=replace(CASES[name]["liquid"],
+                                                                      migration="films"))
+              for name in ("bridged_pair_separating", "sphere_on_moving_wet_wall",
+                           "periodic_trio_on_fixed_sphere")})
 
 
 @pytest.mark.parametrize("coulomb", ["trial", "elastic"])
@@ -148,14 +154,16 @@ def _threads_run(threads, spec, steps):
     be.advance(steps)
     fr = be.frame()
     return (fr.pos.copy(), fr.vel.copy(), be.engine.angvel.copy(), fr.n_bridges,
-            dict(fr.energy_budget), be.interval_means())
+            dict(fr.energy_budget), be.interval_means(), be.engine.bridges.film)
 
 
 @pytest.mark.skipif(fast.max_threads() < 2, reason="one core: no second thread to compare")
-def test_thread_count_gives_bitwise_identical_results():
+@pytest.mark.parametrize("migration", ["none", "films"])
+def test_thread_count_gives_bitwise_identical_results(migration):
     from wetlib import scenes
     # the scene with everything: fixed bed, a wall, periodic y, gravity, bridges and friction
-    p = Params(liquid=Liquid(gamma_s=0.072), numerics=Numerics(dt=8e-8))
+    # (and, once, liquid migrating between them)
+    p = Params(liquid=Liquid(gamma_s=0.072, migration=migration), numerics=Numerics(dt=8e-8))
     spec = scenes.column(p, n=120, aspect=2.0, duration=0.01, output_dt=1e-3)
     spec = replace(spec, interval_stress=True)     # and the interval sums' loops
     before = fast.get_threads()
@@ -172,6 +180,8 @@ def test_thread_count_gives_bitwise_identical_results():
     assert one[4] == two[4] and one[4]["D_normal"] > 0
     walls = one[5].pop("walls"), two[5].pop("walls")
     assert one[5] == two[5] and one[5]["sigma_V"] != 0 and np.array_equal(*walls)
+    if migration == "films":      # the films: the exchange is serial, in pair order
+        assert np.array_equal(one[6], two[6])
 
 
 def test_wet_compression_1000_grains_agrees_with_reference():

@@ -46,6 +46,7 @@ class Frame:
     bridges_formed: int = 0
     bridges_ruptured: int = 0
     wall_points: Optional[np.ndarray] = None    # where each wall's plane passes now (m)
+    liquid: Optional[dict] = None   # {V_bridges, V_films} where the liquid migrates (m^3)
 
 
 class Backend(Protocol):
@@ -110,11 +111,12 @@ REGISTRY = {
     "reference": EngineInfo("reference", ".reference_backend", "ReferenceBackend",
                             coulomb=("trial", "elastic"), clip_normal=(True, False),
                             multirate=False, resumable=True, energy_switch=True,
-                            parts=("rolling", "willett"), interval_means=True),
+                            parts=("rolling", "willett", "migration"), interval_means=True),
     "fast": EngineInfo("fast", ".fast_backend", "FastBackend", coulomb=("trial", "elastic"),
                        clip_normal=(True, False), multirate=False, resumable=True,
                        available=_numba_available, threads="numba", energy_switch=True,
-                       versions=_fast_versions, parts=("rolling", "willett"), interval_means=True),
+                       versions=_fast_versions, parts=("rolling", "willett", "migration"),
+                       interval_means=True),
     "yade": EngineInfo("yade", ".yade_backend", "YadeBackend", coulomb=("elastic",),
                        clip_normal=(True,), multirate=True, resumable=False,
                        available=_yade_available, threads="openmp", versions=_yade_versions,

@@ -4,14 +4,16 @@ in NumPy (the reference engine's; the compiled twin is fast_kernels._bridge). SP
 Life cycle (hysteresis): a bridge forms only when its two surfaces touch
 (delta <= 0), lives while delta <= d_rupt, and is gone once delta > d_rupt
 until the next contact. Before `wet()` is called no bridge forms at all.
-Each bridge keeps its own volume V_b (no migration); a bridge formed after
-wetting gets the wetting-time volume V_b0 (see the README's decisions).
+Each bridge keeps its own volume V_b. Without migration a bridge formed after wetting gets
+the wetting-time volume V_b0 (see the README's decisions); with it (physics/law/migration.py)
+it takes its grains' films, which ruptures fill (`exchange`, after the step's forces).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from ..physics.forces import CapillaryLaw, viscous_force
+from ..physics.law import migration
 from .neighbours import PairGeometry, PairTable
 from ..errors import ParameterError
 from ..physics.params import Liquid
@@ -30,6 +32,8 @@ class LiquidBridges:
         self.V_b0 = liquid.V_b
         self.n_formed = 0
         self.n_ruptured = 0
+        # the liquid on each grain outside its bridges (the migration part only)
+        self.film = np.zeros(n_particles) if liquid.migration == "films" else None
         # per-bridge constants are fixed when the bridge forms
         self.table = PairTable(alive=(False, ()), V_b=(0.0, ()), R=(0.0, ()),
                                lam=(1.0, ()), d_rupt=(-np.inf, ()))
@@ -81,9 +85,40 @@ class LiquidBridges:
         if broken.any():
             alive[broken] = False
             self.n_ruptured += int(broken.sum())
-        if self.wetted:
+        if self.wetted and self.film is None:
             self._form(g, (~alive) & (g.delta <= 0) & self._allowed(g))
         return t["alive"]
+
+    def exchange(self, g: PairGeometry):
+        """Liquid migration at the end of a step (law/migration.py), in pair order as the
+        compiled engine's serial pass: the step's ruptured bridges (not alive, V_b > 0) give
+        their liquid back, then each touching pair without a bridge takes its films'."""
+        t = self.table
+        alive, V = t["alive"], t["V_b"]
+        n = self.n_particles
+        for k in np.nonzero(~alive & (V > 0))[0]:
+            migration.give_back(self.film, g.i[k], g.j[k], g.j[k] >= n, V[k])
+            V[k] = 0.0
+        if not self.wetted:
+            return
+        new = []
+        for k in np.nonzero(~alive & (g.delta <= 0) & self._allowed(g))[0]:
+            v = migration.draw(self.film, g.i[k], g.j[k], g.j[k] >= n, self.V_b0)
+            if v > 0.0:
+                V[k] = v
+                new.append(k)
+        if new:
+            new = np.array(new)
+            alive[new] = True
+            t["R"][new], t["lam"][new], t["d_rupt"][new] = self.law.constants(
+                g.Ri[new], g.Rj[new], V[new])
+            self.n_formed += len(new)
+
+    def liquid_volumes(self):
+        """{V_bridges, V_films}: the liquid in the live bridges and in the films (m^3)."""
+        t = self.table
+        return {"V_bridges": float(np.sum(t["V_b"][t["alive"]])),
+                "V_films": float(np.sum(self.film)) if self.film is not None else 0.0}
 
     def forces(self, g: PairGeometry):
         """Life-cycle update, then (f_c, f_v): repulsive-positive scalars per pair."""

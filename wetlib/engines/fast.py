@@ -19,7 +19,7 @@ from . import fast_kernels as K
 from .neighbours import VerletList
 from .reference import ReferenceEngine
 from ..physics import portable_math
-from ..physics.law import rolling, willett
+from ..physics.law import migration, rolling, willett
 
 
 def _keep_openmp_threads():
@@ -50,6 +50,7 @@ def _keep_openmp_threads():
 
 _NO_ROLLING = np.zeros((0, 3))    # the rolling spring's place when the part is off
 _NO_INTERVAL = np.zeros(0)        # the interval sums' place when the scene keeps none
+_NO_FILM = np.zeros(0)            # the films' place when the liquid does not migrate
 _POOL_STARTED = False
 _REQUESTED = None
 _SAID = []
@@ -197,6 +198,7 @@ class FastEngine(ReferenceEngine):
                 Rb, lam, d_rupt, self.formed, self.ruptured, self.fj, self.ti, self.tj, self.cflag,
                 self.rec if record else self.rec[:0], self.esc, self.eterm, self.wall_force,
                 self.acc, _NO_INTERVAL if self.interval_sums is None else self.interval_sums,
+                _NO_FILM if self.bridges is None or self.bridges.film is None else self.bridges.film,
                 prm, flg)
             self.step_count += done
             self.time += done * self.dt
@@ -260,10 +262,11 @@ def law_vectors(p, dt, delta0, bridges, period_y, half_skin, energy=False, exter
     d0, c2 = willett.reach_constants(portable_math.cbrt(b.V_b0) if known else 0.0, liq.theta)
     prm = np.array([dt, mat.kn, mat.kt, mat.gamma_n, mat.gamma_t, mat.mu, liq.xi, liq.eta, delta0,
                     b.V_b0 if known else 0.0, liq.lambda_c, b.d_rupt_max() if known else -np.inf,
-                    period_y, half_skin, mat.mu_r, mat.eta_r, d0, c2])
+                    period_y, half_skin, mat.mu_r, mat.eta_r, d0, c2, liq.theta])
     flg = np.array([num.clip_normal, num.coulomb == "elastic", b is not None,
                     b is not None and b.wetted, liq.wet_walls, energy, external,
-                    rolling.needed(p), willett.needed(p), interval], dtype=np.int64)
+                    rolling.needed(p), willett.needed(p), interval,
+                    migration.needed(p) and b is not None and b.film is not None], dtype=np.int64)
     return prm, flg
 
 

@@ -21,14 +21,15 @@ import numpy as np
 from numba import njit, prange
 
 from ..physics import portable_math
-from ..physics.law import rolling, willett
+from ..physics.law import migration, rolling, willett
 
 # numba's cache sees edits of this file only, not of the modules its kernels call into: these
 # digests of those modules change with them (tests/test_portable_math.py holds them equal to the
 # files), and with them this file, which recompiles the kernels.
 CALLED_SOURCES_SHA256 = {"physics/portable_math.py": "97a1701a61d4dc31",
                          "physics/law/rolling.py": "eb11027118e094ac",
-                         "physics/law/willett.py": "dd9dd3197d2003b9"}
+                         "physics/law/willett.py": "dd9dd3197d2003b9",
+                         "physics/law/migration.py": "25044f4cda5c1863"}
 # exp the same on every CPU (libm's picks an FMA path by CPU: portable_math)
 _exp = njit(cache=True, error_model="numpy")(portable_math.exp)
 _rolling_constants = njit(cache=True, inline="always", error_model="numpy")(rolling.constants)
@@ -36,13 +37,17 @@ _rolling_torque = njit(cache=True, inline="always", error_model="numpy")(rolling
 _willett_bridge = njit(cache=True, inline="always", error_model="numpy")(willett.bridge)
 _willett_reach = njit(cache=True, inline="always", error_model="numpy")(willett.reach)
 _willett_force = njit(cache=True, inline="always", error_model="numpy")(willett.force)
+_willett_reach_constants = njit(cache=True, error_model="numpy")(willett.reach_constants)
+_cbrt = njit(cache=True, error_model="numpy")(portable_math.cbrt)
+_give_back = njit(cache=True, error_model="numpy")(migration.give_back)
+_draw = njit(cache=True, error_model="numpy")(migration.draw)
 
 # slots of the scalar parameter vector `prm` (built by fast.FastEngine._prm)
 (P_DT, P_KN, P_KT, P_GN, P_GT, P_MU, P_XI, P_ETA, P_DELTA0, P_VB0, P_LAMC, P_DRUPT0,
- P_PERIOD, P_HALF_SKIN, P_MU_R, P_ETA_R, P_W_D0, P_W_C2) = range(18)
+ P_PERIOD, P_HALF_SKIN, P_MU_R, P_ETA_R, P_W_D0, P_W_C2, P_THETA) = range(19)
 # slots of the integer flag vector `flg`
 (F_CLIP, F_ELASTIC, F_WET, F_WETTED, F_WET_WALLS, F_ENERGY, F_HAS_EXT, F_ROLLING, F_WILLETT,
- F_INTERVAL) = range(10)
+ F_INTERVAL, F_MIGRATE) = range(11)
 # slots of the energy accumulator `acc` (and of a pair's energy terms `eterm`)
 A_DN, A_DT, A_DL, A_WC, A_WW, A_ET, A_DR, A_ER = range(8)
 # columns of the per-pair energy scratch `esc`
@@ -278,7 +283,9 @@ def _bridge(k, delta, vn, Ri, Rj, wall, alive, Vb, Rb, lam, d_rupt, formed, rupt
     if alive[k] and delta > d_rupt[k]:
         alive[k] = False
         ruptured[k] += 1
-    if flg[F_WETTED] and not alive[k] and delta <= 0.0 and (flg[F_WET_WALLS] or not wall):
+    # (with liquid migration a bridge forms after the pass, from the films: _migrate)
+    if (flg[F_WETTED] and not flg[F_MIGRATE] and not alive[k] and delta <= 0.0
+            and (flg[F_WET_WALLS] or not wall)):
         alive[k] = True
         Vb[k] = prm[P_VB0]
         if flg[F_WILLETT]:      # law/willett.py: its R, gap unit and reach
@@ -297,6 +304,39 @@ def _bridge(k, delta, vn, Ri, Rj, wall, alive, Vb, Rb, lam, d_rupt, formed, rupt
         if prm[P_ETA] > 0:
             fv = viscous_force(delta, vn, Rb[k], prm[P_ETA], prm[P_DELTA0])
     return fc, fv
+
+
+@njit(cache=True, error_model="numpy")
+def _migrate(I, J, n, radii, cflag, alive, Vb, Rb, lam, d_rupt, formed, film, prm, flg):
+    """Liquid migration after the pair pass (bridges.LiquidBridges.exchange, law/migration.py):
+    serial and in pair order, so the same bits on any thread count. The step's ruptured
+    bridges (not alive, V_b > 0) give their liquid to the films; then each pair that touched
+    in this pass (cflag 2) without a bridge takes its films' liquid as a new bridge."""
+    for k in range(I.shape[0]):
+        if not alive[k] and Vb[k] > 0.0:
+            _give_back(film, I[k], J[k], J[k] >= n, Vb[k])
+            Vb[k] = 0.0
+    if not flg[F_WETTED]:
+        return
+    for k in range(I.shape[0]):
+        i, j = I[k], J[k]
+        wall = j >= n
+        if cflag[k] != 2 or alive[k] or (wall and not flg[F_WET_WALLS]):
+            continue
+        V = _draw(film, i, j, wall, prm[P_VB0])
+        if V > 0.0:
+            Ri = radii[i]
+            Rj = np.inf if wall else radii[j]
+            alive[k] = True
+            Vb[k] = V
+            if flg[F_WILLETT]:
+                Rb[k], lam[k] = _willett_bridge(Ri, Rj, wall, V)
+                d0, c2 = _willett_reach_constants(_cbrt(V), prm[P_THETA])
+                d_rupt[k] = _willett_reach(Rb[k], d0, c2)
+            else:
+                Rb[k], lam[k] = bridge_constants(Ri, Rj, wall, V, prm[P_LAMC])
+                d_rupt[k] = (1.0 + 0.5 * prm[P_THETA]) * _cbrt(V)
+            formed[k] += 1
 
 
 # ---------------------------------------------------------------------------------- step
@@ -579,12 +619,12 @@ def _near_pairs(I, J, pos, radii, wpts, wnrm, cflag, alive, fj, eflag, act, marg
 def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii, inv_m, inv_I,
               g_mobile, ext, wpts, wnrm, wvel, ref_pos, ref_wpts, u, n_prev, m_r, alive, Vb, Rb,
               lam, d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, eterm, wall_force, acc,
-              sacc, prm, flg):
+              sacc, film, prm, flg):
     """Advance up to n_steps; return the steps done (fewer when the neighbour list must be
     rebuilt: something moved more than half the skin since the last build).
 
     rec (pairs x 14, or 0 rows) receives the last step's pair geometry and forces; sacc the
-    interval sums (F_INTERVAL, slots S_*).
+    interval sums (F_INTERVAL, slots S_*); film the liquid on each grain (F_MIGRATE).
     """
     n = pos.shape[0]
     npair = I.shape[0]
@@ -641,6 +681,8 @@ def run_steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii
                              tj, cflag, record, esc, prm, flg)
         if fused:
             _accumulate(eflag, eterm, acc, rolling_on)
+        if flg[F_MIGRATE]:
+            _migrate(I, J, n, radii, cflag, alive, Vb, Rb, lam, d_rupt, formed, film, prm, flg)
         if flg[F_INTERVAL]:      # before the positions move: the branches of this pass
             _interval_sum(I, J, pos, radii, wpts, wnrm, fj, cflag, sacc)
         for w in range(nw):

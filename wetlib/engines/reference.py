@@ -171,6 +171,8 @@ class ReferenceEngine:
         if self.bridges is not None:
             fc, fv = self.bridges.forces(g)
             F = fn + fc + fv
+            if self.bridges.film is not None:
+                self.bridges.exchange(g)     # liquid migration: after the forces, as `fast`
         fj = F[:, None] * g.n
         fj[c] += ft
         M = n + len(self.walls)

@@ -83,7 +83,8 @@ class ReferenceBackend:
                      energy_budget=e.energies(),
                      bridges_formed=0 if b is None else b.n_formed,
                      bridges_ruptured=0 if b is None else b.n_ruptured,
-                     wall_points=e.walls.points.copy())
+                     wall_points=e.walls.points.copy(),
+                     liquid=None if b is None or b.film is None else b.liquid_volumes())
 
     def state(self):
         """Everything the next steps depend on (a checkpoint): the engine whole, as data, its

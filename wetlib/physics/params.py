@@ -111,6 +111,7 @@ class Liquid(_Validated):
     lambda_c: float = 0.9      # prefactor c of lambda = c h(r) sqrt(V_b/R)
     wet_walls: bool = False    # walls form bridges too
     capillary: str = "exponential"   # the capillary law: the paper's, or "willett" (law/willett.py)
+    migration: str = "none"    # "films": ruptured bridges' liquid moves (law/migration.py)
 
     def validate(self):
         # 10 N/m: above any liquid (water 0.072, mercury 0.49, molten metals up to ~2 N/m)

@@ -130,6 +130,8 @@ def frame_measures(spec: SceneSpec, fr, volume_fixed=None, interval=None):
         row.update(_interval_columns(spec, interval, row.get("volume")))
     row.update(measures.counts(inter, len(pos), fr.n_bridges))
     row["bridges_formed"], row["bridges_ruptured"] = fr.bridges_formed, fr.bridges_ruptured
+    if fr.liquid is not None:
+        row["V_liquid_bridges"], row["V_liquid_films"] = fr.liquid["V_bridges"], fr.liquid["V_films"]
     g_norm = float(np.linalg.norm(spec.gravity))
     row.update(measures.kinetic_potential(pos, vel, radii, fixed, spec.params.material.rho,
                                           g_norm, spec.z_ref))

@@ -11,11 +11,11 @@ issue 42.
 """
 from __future__ import annotations
 
-from . import rolling, willett
+from . import migration, rolling, willett
 from .parameter import Parameter  # noqa: F401 - a part's declaration of one parameter
 
 # every optional part, in the order the step applies them
-PARTS = (rolling, willett)
+PARTS = (rolling, willett, migration)
 
 
 def needed(params):
