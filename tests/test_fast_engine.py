@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from wetlib.engines import backends, fast
-from wetlib.physics import forces
+from wetlib.physics.law import capillary, lubrication, normal, tangential
 from wetlib.engines import fast_kernels as K
 from wetlib.physics.params import Liquid, Material, Numerics, Params
 from wetlib.scenes import SceneSpec, WallSpec
@@ -33,23 +33,23 @@ def test_compiled_law_equals_numpy_law_pointwise():
     delta = np.concatenate([rng.uniform(-1e-5, 1e-4, m), [0.0, -0.0, 1e-4, 2e-4]])
     vn = rng.normal(0, 0.1, len(delta))
     for clip in (True, False):
-        ref = forces.normal_contact_force(delta, vn, 1e6, 0.5, clip)
+        ref = normal.force_array(delta, vn, 1e6, 0.5, clip)
         got = [K.normal_contact_force(d, v, 1e6, 0.5, clip) for d, v in zip(delta, vn)]
         assert _close(got, ref, np.abs(ref).max())
     Ri = rng.uniform(4e-4, 6e-4, len(delta))
     Rj = np.where(rng.random(len(delta)) < 0.2, np.inf, rng.uniform(4e-4, 6e-4, len(delta)))
     V_b = 1e-12
-    Rb = forces.bridge_radius(Ri, Rj)
-    lam = forces.decay_length(V_b, Rb, forces.size_ratio(Ri, Rj), 0.9)
+    Rb = capillary.bridge_radius(Ri, Rj)
+    lam = capillary.decay_length(V_b, Rb, capillary.size_ratio(Ri, Rj), 0.9)
     got = np.array([K.bridge_constants(a, b, np.isinf(b), V_b, 0.9) for a, b in zip(Ri, Rj)])
     assert _close(got[:, 0], Rb, Rb.max()) and _close(got[:, 1], lam, lam.max())
-    d_rupt = float(forces.rupture_distance(V_b))
+    d_rupt = float(capillary.rupture_distance(V_b))
     xi = 2 * math.pi * 0.072
-    ref = forces.capillary_force(delta, Rb, xi, lam, d_rupt)
+    ref = capillary.force_array(delta, Rb, xi, lam, d_rupt)
     got = [K.capillary_force(d, r, xi, l, d_rupt) for d, r, l in zip(delta, Rb, lam)]
     assert _close(got, ref, xi * Rb.max())
     assert np.count_nonzero(ref) not in (0, len(ref))        # both branches were exercised
-    ref = forces.viscous_force(delta, vn, Rb, 1e-3, 1e-6)
+    ref = lubrication.force_array(delta, vn, Rb, 1e-3, 1e-6)
     got = [K.viscous_force(d, v, r, 1e-3, 1e-6) for d, v, r in zip(delta, vn, Rb)]
     assert _close(got, ref, np.abs(ref).max())
     # tangential spring: rotation into the new frame, then the Coulomb cap, both rules
@@ -61,14 +61,14 @@ def test_compiled_law_equals_numpy_law_pointwise():
     u = 1e-6 * rng.normal(size=(k, 3))
     wi, wj = rng.normal(0, 50, (k, 3)), rng.normal(0, 50, (k, 3))
     dt = 8e-8
-    ref_u = forces.rotate_spring(u, n_old, n_new, wi, wj, dt)
+    ref_u = tangential.rotate_spring_array(u, n_old, n_new, wi, wj, dt)
     spin = 0.5 * dt * np.einsum("ij,ij->i", n_new, wi + wj)
     got_u = np.array([K.rotate_spring(*u[q], *n_old[q], *n_new[q], spin[q]) for q in range(k)])
     assert _close(got_u, ref_u, np.abs(ref_u).max())
     vt = rng.normal(0, 0.05, (k, 3))
     fn = rng.uniform(-0.1, 2.0, k)
     for coulomb in ("trial", "elastic"):
-        ft, un = forces.tangential_force(ref_u, vt, fn, 8e5, 0.5, 0.4, dt, coulomb)
+        ft, un = tangential.force_array(ref_u, vt, fn, 8e5, 0.5, 0.4, dt, coulomb)
         got = np.array([K.tangential_force(*ref_u[q], *vt[q], fn[q], 8e5, 0.5, 0.4, dt,
                                            coulomb == "elastic") for q in range(k)])
         assert _close(got[:, :3], ft, np.abs(ft).max())

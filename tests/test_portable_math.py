@@ -109,11 +109,13 @@ def test_a_quick_row_with_its_packing_is_byte_identical_on_an_imitated_older_cpu
 
 
 # the modules a fast-engine run and its packing go through; what may stay is named with why
-DYNAMICS_PATH = ("physics/forces.py", "physics/params.py", "engines/fast.py",
+DYNAMICS_PATH = ("physics/params.py", "physics/vectors.py", "engines/fast.py",
                  "engines/fast_kernels.py", "engines/bridges.py", "engines/neighbours.py",
                  "engines/reference.py", "scenes/packing.py", "scenes/measures.py",
-                 "scenes/__init__.py", "run/runner.py", "physics/law/rolling.py",
-                 "physics/law/willett.py")
+                 "scenes/__init__.py", "run/runner.py", "physics/law/normal.py",
+                 "physics/law/tangential.py", "physics/law/capillary.py",
+                 "physics/law/lubrication.py", "physics/law/rolling.py",
+                 "physics/law/willett.py", "physics/law/migration.py")
 ALLOWED = {("run/runner.py", "float_platform"),   # the probe that tells platforms apart
            ("physics/params.py", "xi")}           # cos(theta), once a run: cos(0) = 1 on any libm
 CPU_DEPENDENT = {"exp", "log", "log10", "power", "pow", "cbrt", "dot", "expm1", "log1p"}

@@ -116,6 +116,6 @@ def test_yade_refuses_rolling_resistance_in_one_line():
 
 def test_rolling_is_not_in_the_step_when_mu_r_is_0():
     e = _sphere_on_plane(ReferenceEngine, 0.0, (0.0, 0.0, -G))
-    assert e.parts == () and "m_r" not in e.contacts.data and "D_rolling" not in e.energy
+    assert "rolling" not in e.parts and "m_r" not in e.contacts.data and "D_rolling" not in e.energy
     e = _sphere_on_plane(ReferenceEngine, 0.1, (0.0, 0.0, -G))
-    assert e.parts == ("rolling",) and "rolling" in e.dt_report.terms
+    assert "rolling" in e.parts and "rolling" in e.dt_report.terms

@@ -130,7 +130,7 @@ def test_packing_cache_key_covers_every_module_on_its_path(tmp_path):
     from wetlib.scenes import packing
     src = packing.packing_sources()
     for name in ("scenes/packing.py", "engines/reference.py", "engines/bridges.py",
-                 "physics/forces.py", "engines/neighbours.py", "physics/timestep.py",
+                 "physics/law/capillary.py", "engines/neighbours.py", "physics/timestep.py",
                  "physics/params.py", "scenes/measures.py", "engines/fast.py",
                  "engines/fast_kernels.py"):
         assert name in src

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from wetlib.physics.forces import decay_length, pulloff_work, rupture_distance
+from wetlib.physics.law.capillary import decay_length, pulloff_work, rupture_distance
 from wetlib.engines.neighbours import Walls
 from wetlib.physics.params import Liquid, Material, Numerics, Params
 from wetlib.engines.fast import FastEngine, available as fast_available

@@ -11,7 +11,7 @@ import pytest
 from wetlib.engines import backends
 from wetlib.engines.yade_env import yade_available
 from wetlib.errors import ParameterError
-from wetlib.physics.forces import CapillaryLaw
+from wetlib.physics.law.capillary import CapillaryLaw
 from wetlib.physics.law import willett
 from wetlib.physics.params import Liquid, Material, Params
 

@@ -25,18 +25,10 @@ from .run.runner import N_SNAPSHOTS
 # (flag, dataclass, field, type, unit, help)
 PARAM_FLAGS = [
     ("--rho", Material, "rho", float, "kg/m3", "particle density"),
-    ("--mu", Material, "mu", float, "-", "Coulomb friction coefficient"),
-    ("--kn", Material, "kn", float, "N/m", "normal stiffness (pair value)"),
-    ("--kt", Material, "kt", float, "N/m", "tangential stiffness (pair value)"),
-    ("--gamma-n", Material, "gamma_n", float, "N s/m", "normal damping (pair value)"),
-    ("--gamma-t", Material, "gamma_t", float, "N s/m", "tangential damping (pair value)"),
     ("--gamma-s", Liquid, "gamma_s", float, "N/m", "surface tension (0 with --eta 0: dry)"),
     ("--theta", Liquid, "theta", float, "rad", "contact angle"),
-    ("--eta", Liquid, "eta", float, "Pa s", "liquid viscosity"),
     ("--w", Liquid, "w", float, "-", "liquid content V_liquid/V_solid (when --V-b is not given)"),
     ("--V-b", Liquid, "V_b", float, "m3", "liquid volume per bridge (overrides --w)"),
-    ("--delta0-rel", Liquid, "delta0_rel", float, "-", "roughness length / mean diameter"),
-    ("--lambda-c", Liquid, "lambda_c", float, "-", "prefactor c of the decay length"),
     ("--dt", Numerics, "dt", float, "s", "time step"),
     ("--dt-safety", Numerics, "dt_safety", float, "-", "refuse dt above this x critical dt"),
     ("--bridge-every", Numerics, "bridge_every", int, "steps", "YADE: liquid forces every k steps"),

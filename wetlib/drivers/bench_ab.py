@@ -7,6 +7,12 @@ one timed round of each, repeated; the table keeps the median of each and their 
 
 The workers use only the API every revision has (bench.bench_spec, runner.make_backend,
 be.advance), so any REV back to the fast engine's first version can be compared.
+
+Beside the times, each 1000-grain row gives the instructions a force-carrying pair of both
+versions, counted by callgrind (bench_instr.count, the bench-instr cases): a count does not
+move with the machine's load, so it is the A/B a kernel change is judged by; the time ratio
+says what it is worth on this CPU (--no-instructions leaves the counts out: they add a few
+minutes a row, and the first compiles each version's generic kernels once).
 """
 from __future__ import annotations
 
@@ -71,6 +77,14 @@ def _fastmath(into):
         f.write(flagged)
 
 
+def instructions(tree, budget):
+    """Instructions a force-carrying pair of the wet aggregate (bench_instr's case) in tree."""
+    from . import bench_instr
+    per_step, pairs, _ = bench_instr.count("aggregate_wet" if budget else "aggregate_wet_no_budget",
+                                           tree)
+    return per_step / pairs
+
+
 def compare(rev, tree, n=1000, budget=True, rounds=9, threads=1):
     """Median seconds per round of rev (unpacked in tree) and of the working tree, taking
     turns."""
@@ -113,6 +127,8 @@ def main(argv=None):
     ap.add_argument("--n", type=int, nargs="+", default=[1000, 100000], help="grains (1000: the "
                     "compression aggregate; more: copies of it, as the bench's scaling rows)")
     ap.add_argument("--rounds", type=int, default=9)
+    ap.add_argument("--no-instructions", action="store_true",
+                    help="times only: no callgrind counts beside them")
     ap.add_argument("--out", default=os.path.join(ROOT, "results", "bench", "ab.csv"))
     args = ap.parse_args(argv)
     if (args.rev is None) == (not args.fastmath):
@@ -129,9 +145,16 @@ def main(argv=None):
                 rows.append(compare(args.rev or "fastmath", tree, n, budget, args.rounds))
                 if args.fastmath:
                     rows[-1]["before"] = "working tree, fast-math"
+                from .bench_instr import GRAINS
+                if n == GRAINS and not args.no_instructions:
+                    a, b = instructions(tree, budget), instructions(ROOT, budget)
+                    rows[-1].update(instr_per_pair_before=round(a, 1),
+                                    instr_per_pair_after=round(b, 1),
+                                    instr_ratio=round(a / b, 4))
                 print(rows[-1], flush=True)
     with atomic.replacing(args.out) as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        # (the instruction columns are on the 1000-grain rows only)
+        w = csv.DictWriter(f, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))
         w.writeheader()
         w.writerows(rows)
     print(f"wrote {args.out}")

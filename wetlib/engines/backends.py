@@ -107,20 +107,24 @@ def _fast_versions():
     return {"numba": numba.__version__, "fast_threads": get_threads()}
 
 
+# the paper's law, which every engine applies (physics/law/)
+CLASSICAL = ("normal", "tangential", "capillary", "lubrication")
+
 REGISTRY = {
     "reference": EngineInfo("reference", ".reference_backend", "ReferenceBackend",
                             coulomb=("trial", "elastic"), clip_normal=(True, False),
                             multirate=False, resumable=True, energy_switch=True,
-                            parts=("rolling", "willett", "migration"), interval_means=True),
+                            parts=CLASSICAL + ("rolling", "willett", "migration"),
+                            interval_means=True),
     "fast": EngineInfo("fast", ".fast_backend", "FastBackend", coulomb=("trial", "elastic"),
                        clip_normal=(True, False), multirate=False, resumable=True,
                        available=_numba_available, threads="numba", energy_switch=True,
-                       versions=_fast_versions, parts=("rolling", "willett", "migration"),
+                       versions=_fast_versions, parts=CLASSICAL + ("rolling", "willett", "migration"),
                        interval_means=True),
     "yade": EngineInfo("yade", ".yade_backend", "YadeBackend", coulomb=("elastic",),
                        clip_normal=(True,), multirate=True, resumable=False,
                        available=_yade_available, threads="openmp", versions=_yade_versions,
-                       parts=("willett",)),     # its liquid engine is ours (the fast kernels')
+                       parts=CLASSICAL + ("willett",)),    # its liquid engine is ours (fast_kernels)
 }
 
 

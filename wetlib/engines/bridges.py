@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..physics.forces import CapillaryLaw, viscous_force
-from ..physics.law import migration
+from ..physics.law import lubrication, migration
+from ..physics.law.capillary import CapillaryLaw
 from .neighbours import PairGeometry, PairTable
 from ..errors import ParameterError
 from ..physics.params import Liquid
@@ -127,7 +127,7 @@ class LiquidBridges:
         zero = np.zeros(len(g.delta))
         fc = (np.where(alive, self.law.force(g.delta, t["R"], t["lam"], t["d_rupt"]), 0.0)
               if self.law.xi > 0 else zero)
-        fv = (np.where(alive, viscous_force(g.delta, g.vn, t["R"], self.liquid.eta, self.delta0), 0.0)
+        fv = (np.where(alive, lubrication.force_array(g.delta, g.vn, t["R"], self.liquid.eta, self.delta0), 0.0)
               if self.liquid.eta > 0 else zero)
         return fc, fv
 

@@ -9,9 +9,9 @@ The step is two passes, so that any thread count gives bitwise the same result:
 Sums over all pairs (wall forces, energy budget, bridge counts, the interval stress) are serial
 loops in pair order.
 
-The arithmetic of each term is written in the order of `forces.py` (the NumPy definition),
-so that the two agree to round-off; `tests/test_fast_engine.py` holds them pointwise equal
-over the whole law.
+Each term of the law is its part's scalar function (physics/law/), compiled here; its NumPy
+twin, which the reference engine calls, is written in the same order, so that the two agree
+to round-off; `tests/test_fast_engine.py` holds them pointwise equal over the whole law.
 """
 from __future__ import annotations
 
@@ -21,15 +21,19 @@ import numpy as np
 from numba import njit, prange
 
 from ..physics import portable_math
-from ..physics.law import migration, rolling, willett
+from ..physics.law import capillary, lubrication, migration, normal, rolling, tangential, willett
 
 # numba's cache sees edits of this file only, not of the modules its kernels call into: these
 # digests of those modules change with them (tests/test_portable_math.py holds them equal to the
 # files), and with them this file, which recompiles the kernels.
 CALLED_SOURCES_SHA256 = {"physics/portable_math.py": "97a1701a61d4dc31",
-                         "physics/law/rolling.py": "eb11027118e094ac",
-                         "physics/law/willett.py": "dd9dd3197d2003b9",
-                         "physics/law/migration.py": "25044f4cda5c1863"}
+                         "physics/law/normal.py": "533f5954b7fa08be",
+                         "physics/law/tangential.py": "8554a3426902bc9d",
+                         "physics/law/capillary.py": "146990831315ec45",
+                         "physics/law/lubrication.py": "bc033d655ea62eba",
+                         "physics/law/rolling.py": "665306e7a725b0cc",
+                         "physics/law/willett.py": "416302d20a97a7c2",
+                         "physics/law/migration.py": "17c23b6f94276bbb"}
 # exp the same on every CPU (libm's picks an FMA path by CPU: portable_math)
 _exp = njit(cache=True, error_model="numpy")(portable_math.exp)
 _rolling_constants = njit(cache=True, inline="always", error_model="numpy")(rolling.constants)
@@ -58,79 +62,14 @@ S_SIGMA_V, S_STEPS, S_WALLS = range(3)
 
 
 # ----------------------------------------------------------------------------- force law
-@njit(cache=True, error_model="numpy")
-def normal_contact_force(delta, vn, kn, gamma_n, clip):
-    """forces.normal_contact_force for one pair (repulsive positive)."""
-    if delta > 0.0:
-        return 0.0
-    f = -kn * delta - gamma_n * vn
-    if clip and f < 0.0:
-        return 0.0
-    return f
-
-
-@njit(cache=True, error_model="numpy")
-def capillary_force(delta, R, xi, lam, d_rupt):
-    """forces.capillary_force for one live bridge (negative: attractive)."""
-    if delta > d_rupt:
-        return 0.0
-    if delta <= 0.0:
-        return -xi * R * 1.0       # exp(-0/lambda) = 1 exactly: the same bits, no exp
-    return -xi * R * _exp(-delta / lam)
-
-
-@njit(cache=True, error_model="numpy")
-def viscous_force(delta, vn, R, eta, delta0):
-    """forces.viscous_force for one live bridge (repulsive positive)."""
-    return -(1.5 * math.pi * eta * R ** 2 / (max(delta, 0.0) + delta0)) * vn
-
-
-@njit(cache=True, error_model="numpy")
-def bridge_constants(Ri, Rj, is_wall, V_b, lambda_c):
-    """(R, lambda) of a new bridge: forces.bridge_radius, size_ratio, decay_length."""
-    if is_wall:
-        R, r = Ri, 1.0
-    else:
-        R = math.sqrt(Ri * Rj)
-        r = max(Ri / Rj, Rj / Ri)
-    return R, lambda_c * (1.0 / math.sqrt(r)) * math.sqrt(V_b / R)
-
-
-@njit(cache=True, error_model="numpy")
-def tangential_force(u0, u1, u2, v0, v1, v2, fn, kt, gamma_t, mu, dt, elastic):
-    """forces.tangential_force for one contact; u already rotated. Returns (ft, u) as 6 floats."""
-    u0 = u0 + v0 * dt
-    u1 = u1 + v1 * dt
-    u2 = u2 + v2 * dt
-    f0, f1, f2 = -kt * u0, -kt * u1, -kt * u2
-    cap = mu * max(fn, 0.0)
-    if elastic:
-        mag = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
-        if mag > cap:
-            s = cap / mag if mag > 0 else 1.0
-            return f0 * s, f1 * s, f2 * s, u0 * s, u1 * s, u2 * s
-        return f0 - gamma_t * v0, f1 - gamma_t * v1, f2 - gamma_t * v2, u0, u1, u2
-    f0, f1, f2 = f0 - gamma_t * v0, f1 - gamma_t * v1, f2 - gamma_t * v2
-    mag = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
-    if mag > cap:
-        s = cap / mag if mag > 0 else 1.0
-        f0, f1, f2 = f0 * s, f1 * s, f2 * s
-        if kt > 0:
-            return f0, f1, f2, -f0 / kt, -f1 / kt, -f2 / kt
-    return f0, f1, f2, u0, u1, u2
-
-
-@njit(cache=True, error_model="numpy")
-def rotate_spring(u0, u1, u2, a0, a1, a2, n0, n1, n2, spin):
-    """forces.rotate_spring for one contact: old normal a, new normal n, spin = dt/2 n.(w_i+w_j)."""
-    # u - u x (a x n)
-    c0, c1, c2 = a1 * n2 - a2 * n1, a2 * n0 - a0 * n2, a0 * n1 - a1 * n0
-    u0, u1, u2 = u0 - (u1 * c2 - u2 * c1), u1 - (u2 * c0 - u0 * c2), u2 - (u0 * c1 - u1 * c0)
-    # u - u x (spin n)
-    s0, s1, s2 = spin * n0, spin * n1, spin * n2
-    u0, u1, u2 = u0 - (u1 * s2 - u2 * s1), u1 - (u2 * s0 - u0 * s2), u2 - (u0 * s1 - u1 * s0)
-    d = u0 * n0 + u1 * n1 + u2 * n2
-    return u0 - d * n0, u1 - d * n1, u2 - d * n2
+# the law's parts (physics/law/) hold each term's scalar function; these are their compiled
+# twins, called by name below
+normal_contact_force = njit(cache=True, error_model="numpy")(normal.force)
+tangential_force = njit(cache=True, error_model="numpy")(tangential.force)
+rotate_spring = njit(cache=True, error_model="numpy")(tangential.rotate_spring)
+capillary_force = njit(cache=True, error_model="numpy")(capillary.force_with(_exp))
+bridge_constants = njit(cache=True, error_model="numpy")(capillary.bridge)
+viscous_force = njit(cache=True, error_model="numpy")(lubrication.force)
 
 
 # ------------------------------------------------------------------------ neighbour cells

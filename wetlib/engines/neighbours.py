@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..physics.forces import cross
+from ..physics.vectors import cross
 from ..physics.portable_math import dot
 
 

@@ -13,13 +13,13 @@ import math
 import numpy as np
 
 from .bridges import LiquidBridges
-from ..physics.forces import cross, normal_contact_force, rotate_spring, tangential_force
 from .neighbours import (PairTable, moving_pairs, VerletList, Walls, contact_kinematics, pair_geometry,
                          pair_sum)
 from ..physics import law
-from ..physics.law import rolling
+from ..physics.law import normal, rolling, tangential
 from ..physics.params import Params
 from ..physics.portable_math import dot
+from ..physics.vectors import cross
 from ..physics.timestep import check_timestep, critical_timesteps, sphere_mass
 
 
@@ -146,16 +146,16 @@ class ReferenceEngine:
         if self.verlet.needs_rebuild(self.pos, self.walls):
             self._rebuild()
         g = self.geometry()              # every candidate pair: gap, normal, normal velocity
-        c = np.nonzero(g.delta <= 0)[0]  # contacts, as YADE's law (see normal_contact_force)
+        c = np.nonzero(g.delta <= 0)[0]  # contacts, as YADE's law (see law/normal.py)
         ic, jc = g.i[c], g.j[c]
         # contact law on the contacts only (a normal force has no torque: c_i is along n)
         ci, cj, vt = contact_kinematics(g, c, self.vel, self.angvel, self.walls, n)
         wall_c = jc >= n
         wj = np.where(wall_c[:, None], 0.0, self.angvel[np.where(wall_c, 0, jc)])
-        fn_c = normal_contact_force(g.delta[c], g.vn[c], mat.kn, mat.gamma_n, num.clip_normal)
-        u_c = rotate_spring(self.contacts["u"][c], self.contacts["n_prev"][c], g.n[c],
+        fn_c = normal.force_array(g.delta[c], g.vn[c], mat.kn, mat.gamma_n, num.clip_normal)
+        u_c = tangential.rotate_spring_array(self.contacts["u"][c], self.contacts["n_prev"][c], g.n[c],
                             self.angvel[ic], wj, dt)
-        ft, u_c = tangential_force(u_c, vt, fn_c, mat.kt, mat.gamma_t, mat.mu, dt, num.coulomb)
+        ft, u_c = tangential.force_array(u_c, vt, fn_c, mat.kt, mat.gamma_t, mat.mu, dt, num.coulomb)
         u = np.zeros_like(self.contacts["u"])
         u[c] = u_c
         self.contacts["u"] = u
@@ -216,7 +216,7 @@ class ReferenceEngine:
         r_eff, k_r, c_r = rolling.constants_array(
             self.radii[ic], self.radii[jp], self.inv_m[ic], np.where(wall, 0.0, self.inv_m[jp]),
             wall, mat.kn, mat.mu_r, mat.eta_r)
-        m_c = rotate_spring(self.contacts["m_r"][c], self.contacts["n_prev"][c], g.n[c],
+        m_c = tangential.rotate_spring_array(self.contacts["m_r"][c], self.contacts["n_prev"][c], g.n[c],
                             self.angvel[ic], wj, dt)
         w_rel = self.angvel[ic] - wj
         t_r, m_c = rolling.torque_array(m_c, w_rel, g.n[c], fn_c, r_eff, k_r, c_r, mat.mu_r, dt)

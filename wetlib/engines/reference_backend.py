@@ -9,7 +9,7 @@ from .backends import Frame, walls_of
 from .bridges import LiquidBridges
 from .neighbours import PairGeometry, PairTable, Walls, moving_pairs
 from .reference import ReferenceEngine
-from ..physics.forces import CapillaryLaw
+from ..physics.law.capillary import CapillaryLaw
 from ..physics.params import Liquid, Material, Numerics, Params
 from ..physics.timestep import TimeStepReport
 from ..physics.scene import SceneSpec

@@ -46,7 +46,7 @@ def _check_parts(group, obj):
         if q.choices and value not in q.choices:
             raise ParameterError(f"{q.name} = {value!r} is not one of: {', '.join(q.choices)}")
         if not q.choices:
-            _check(q.name, value, q.low, q.high)
+            _check(q.name, value, q.low, q.high, low_open=q.low_open)
 
 
 class _Validated:
@@ -72,7 +72,9 @@ class _Validated:
 
 @dataclass
 class Material(_Validated):
-    """Grain material and contact law (pair values, Table 1 of the paper)."""
+    """Grain material and contact law (pair values, Table 1 of the paper). The law's parts
+    (physics/law/) declare the ranges of their own parameters: kn and gamma_n (normal), mu, kt
+    and gamma_t (tangential), mu_r and eta_r (rolling)."""
     rho: float = 2600.0        # kg/m3, particle density
     mu: float = 0.4            # Coulomb friction coefficient
     kn: float = 1e6            # N/m, normal stiffness
@@ -84,13 +86,8 @@ class Material(_Validated):
     eta_r: float = 0.3         # rolling damping ratio (law/rolling.py)
 
     def validate(self):
-        _check_parts("material", self)
         _check("rho", self.rho, 0, None, low_open=True)
-        _check("mu", self.mu, 0, None)
-        _check("kn", self.kn, 0, None, low_open=True)
-        _check("kt", self.kt, 0, None)
-        _check("gamma_n", self.gamma_n, 0, None)
-        _check("gamma_t", self.gamma_t, 0, None)
+        _check_parts("material", self)     # kn, gamma_n, mu, kt, gamma_t, ...: law/
 
 
 @dataclass
@@ -117,15 +114,12 @@ class Liquid(_Validated):
         # 10 N/m: above any liquid (water 0.072, mercury 0.49, molten metals up to ~2 N/m)
         _check("gamma_s", self.gamma_s, 0, 10)
         _check("theta", self.theta, 0, math.pi / 2, high_open=True)
-        _check("eta", self.eta, 0, 1e4)
         _check("w", self.w, 0, 1)
         if 0 < self.w < 1e-6:
             raise ParameterError(f"w = {self.w!r} is outside the allowed range: 0 or [1e-06, 1] "
                                  "(below 1e-6 a bridge holds a few molecules' worth of liquid)")
         _check("V_b", self.V_b, 0, None, low_open=True, allow_none=True)
-        _check("delta0_rel", self.delta0_rel, 0, None, low_open=True)
-        _check("lambda_c", self.lambda_c, 0, None, low_open=True)
-        _check_parts("liquid", self)
+        _check_parts("liquid", self)       # eta, delta0_rel, lambda_c, ...: law/
         if self.gamma_s > 0 and self.V_b is None and self.w <= 0:
             raise ParameterError(f"w = {self.w!r}: with gamma_s > 0 and no V_b the liquid "
                                  "content must be in (0, 1]")

@@ -7,7 +7,6 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .forces import lubrication_coefficient
 from .params import Liquid, Material, Numerics
 
 
@@ -87,32 +86,25 @@ def critical_timesteps(radii, material: Material, liquid: Liquid, numerics: Nume
     the liquid forces are computed every k steps and held in between (YADE's multi-rate
     engine): the explicit lubrication update then steps by k dt, stable below 2 m*/c_lub.
     """
+    from . import law
+    from .law.normal import reduced_mass
     radii = np.sort(np.asarray(radii, dtype=float))
     m = sphere_mass(radii, material.rho)
-    cands = []   # (m_star, R_bridge) per candidate pair type
-    pairs = []   # (m_i, R_i, m_j, R_j) of the same pairs, m_j = inf for a wall
+    pairs = []   # (m_i, R_i, m_j, R_j) of the candidate pair types, m_j = inf for a wall
     if len(radii) >= 2:
-        cands.append((m[0] * m[1] / (m[0] + m[1]), math.sqrt(radii[0] * radii[1])))
         pairs.append((float(m[0]), float(radii[0]), float(m[1]), float(radii[1])))
     if has_walls or len(radii) == 1:
-        cands.append((float(m[0]), float(radii[0])))
         pairs.append((float(m[0]), float(radii[0]), math.inf, math.inf))
+    m_star = min(reduced_mass(mi, mj) for mi, _, mj, _ in pairs)
+    # each part of the law this run needs gives its term (physics/law/)
     terms = {}
-    m_star = min(c[0] for c in cands)
-    terms["normal"] = min(damped_oscillator_dt(material.kn, ms, material.gamma_n) for ms, _ in cands)
-    terms["tangential"] = min(damped_oscillator_dt(material.kt, 2.0 / 7.0 * ms, material.gamma_t)
-                              for ms, _ in cands)
-    from . import law
     params = SimpleNamespace(material=material, liquid=liquid, numerics=numerics)
     for part in law.PARTS:
-        dt_part = part.critical_dt(pairs, material) if part.needed(params) else math.inf
+        dt_part = part.critical_dt(pairs, params, delta0) if part.needed(params) else math.inf
         if dt_part < math.inf:         # a part may add no term (willett: it says why)
             terms[part.NAME] = dt_part
-    if liquid.eta > 0:
-        terms["lubrication"] = min(2.0 * ms / float(lubrication_coefficient(Rb, liquid.eta, 0.0, delta0))
-                                   for ms, Rb in cands)
-        if liquid_hold > 1:
-            terms[f"lubrication held {liquid_hold} steps"] = terms["lubrication"] / liquid_hold
+    if "lubrication" in terms and liquid_hold > 1:
+        terms[f"lubrication held {liquid_hold} steps"] = terms["lubrication"] / liquid_hold
     return TimeStepReport(terms, m_star, numerics.dt, numerics.dt_safety)
 
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from .. import __version__
 from ..scenes import measures
-from ..physics.forces import CapillaryLaw
+from ..physics.law.capillary import CapillaryLaw
 from ..physics import portable_math
 from . import atomic, checkpoint, rundir
 from ..errors import BlowUp

@@ -1,25 +1,27 @@
-"""The contact law's optional parts, one module each (README, "Extending it").
+"""The contact law's parts, one module each (README, "Extending it"): the paper's law (normal,
+tangential, capillary, lubrication) and the parts beyond it (rolling, willett, migration).
 
 A part owns its parameters (`PARAMETERS`: name, unit, range, help; the CLI flags and the
 validation come from them), whether a run needs it (`needed`), its force or torque (a scalar
 function the compiled kernels call, and its NumPy twin the reference engine calls, held
 pointwise equal by the tests), its critical time-step term and its energy term.
 
-A part the run's parameters do not need is not in the step. The classical terms (spring-dashpot,
-Coulomb, capillary, lubrication) are still in physics/forces.py; moving them here is the rest of
-issue 42.
+A part the run's parameters do not need is not in the step. The engines still call each
+part's functions by name (reference.py, bridges.py, fast_kernels.py), and keep the energy
+terms themselves (each part's docstring names its budget entry).
 """
 from __future__ import annotations
 
-from . import migration, rolling, willett
+from . import capillary, lubrication, migration, normal, rolling, tangential, willett
 from .parameter import Parameter  # noqa: F401 - a part's declaration of one parameter
 
-# every optional part, in the order the step applies them
-PARTS = (rolling, willett, migration)
+# every part, in the order the step applies them
+PARTS = (normal, tangential, capillary, lubrication, rolling, willett, migration)
 
 
 def needed(params):
-    """The names of the optional parts this run's parameters switch on."""
+    """The names of the parts this run's parameters switch on (the paper's: normal and
+    tangential always, capillary and lubrication where the liquid has them)."""
     return tuple(p.NAME for p in PARTS if p.needed(params))
 
 

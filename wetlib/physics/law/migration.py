@@ -73,6 +73,6 @@ def draw(film, i, j, wall, V_max):
     return V_max
 
 
-def critical_dt(pairs, material):
+def critical_dt(pairs, params, delta0):
     """No term: moving liquid adds no stiffness (a bridge's own is the capillary law's)."""
     return math.inf

@@ -16,6 +16,7 @@ class Parameter:
     high: Optional[float]   # None: no upper bound
     help: str
     choices: tuple = ()     # a parameter that names one of these (low, high: None)
+    low_open: bool = False  # low itself is outside the range (a stiffness: > 0)
 
     @property
     def flag(self):

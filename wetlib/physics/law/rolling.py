@@ -92,11 +92,12 @@ def spring_energy(m, k_r):
 
 
 # ------------------------------------------------------------------ time step
-def critical_dt(pairs, material):
+def critical_dt(pairs, params, delta0):
     """The rolling spring-dashpot's critical step over the candidate pairs (m_i, Ri, m_j, Rj;
     m_j = inf for a wall): the rotations about the centres, I = 0.4 m R^2 (smaller than Ai's
     1.4 m R^2 about the contact point, so the conservative one), its dashpot c_r as the model's."""
     from ..timestep import damped_oscillator_dt
+    material = params.material
     out = math.inf
     for mi, Ri, mj, Rj in pairs:
         wall = math.isinf(mj)

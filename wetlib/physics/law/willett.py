@@ -95,7 +95,7 @@ def pulloff_work(xi, R, lam, d_rupt):
 
 
 # ------------------------------------------------------------------ time step
-def critical_dt(pairs, material):
+def critical_dt(pairs, params, delta0):
     """No term, as for the paper's law: a bridge's stiffness, at most 2.1 xi R / lambda =
     1.05 xi sqrt(R^3 / V) (at delta = 0+), is 170 N/m for water, d = 1 mm and V = 1e-15 m^3,
     below 2e-4 of the contact spring beside it (kn = 1e6 N/m by default); and the bridge's
