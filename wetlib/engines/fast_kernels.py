@@ -222,9 +222,10 @@ def _bridge(k, delta, vn, Ri, Rj, wall, alive, Vb, Rb, lam, d_rupt, formed, rupt
     if alive[k] and delta > d_rupt[k]:
         alive[k] = False
         ruptured[k] += 1
-    # (with liquid migration a bridge forms after the pass, from the films: _migrate)
-    if (flg[F_WETTED] and not flg[F_MIGRATE] and not alive[k] and delta <= 0.0
-            and (flg[F_WET_WALLS] or not wall)):
+    # (with liquid migration a bridge forms after the pass, from the films: _migrate; its
+    # flag is read last, so that only a touching pair without a bridge reads it)
+    if (flg[F_WETTED] and not alive[k] and delta <= 0.0 and (flg[F_WET_WALLS] or not wall)
+            and not flg[F_MIGRATE]):
         alive[k] = True
         Vb[k] = prm[P_VB0]
         if flg[F_WILLETT]:      # law/willett.py: its R, gap unit and reach
