@@ -12,7 +12,7 @@ from wetlib.errors import ParameterError, Unsupported
 from wetlib.physics.law import migration
 from wetlib.physics.params import Liquid, Material, Numerics, Params
 
-from test_two_body import ENGINES, M, R, bridged_pair
+from test_two_body import ENGINES, bridged_pair
 
 V = 1e-12
 MIGRATING = dict(gamma_s=0.072, eta=1e-3, V_b=V, migration="films")
