@@ -11,7 +11,7 @@ QFLAG   := $(if $(filter 1,$(QUICK)),--quick,)
 SDIR    := results/$(if $(filter 1,$(QUICK)),studies_quick,studies)
 STUDIES := compression impact collapse strength
 
-.PHONY: study setup test demo notebooks bench bench-instr bench-ab workprecision stability clean help $(addprefix study-,$(STUDIES)) studies study-status threshold
+.PHONY: study setup test demo notebooks bench bench-instr bench-ab bench-speedup workprecision stability clean help $(addprefix study-,$(STUDIES)) studies study-status threshold
 
 help:
 	@echo "make demo   - set up, then run one small scene of each kind and draw its pictures"
@@ -19,6 +19,7 @@ help:
 	@echo "make notebooks - run the results-comparison notebooks headless into results/notebooks/"
 	@echo "make bench  - throughput of every engine and its outside peers, written to results/bench/"
 	@echo "make bench-instr [TREE=dir] - instructions a step and a force-carrying pair of the fast engine, by callgrind (results/bench/instructions.csv)"
+	@echo "make bench-speedup - speed-up and efficiency of the fast engine against threads, 20 k and 100 k grains, Amdahl fit (results/bench/speedup.*)"
 	@echo "make bench-ab REV=rev - the fast engine at rev against the working tree, side by side (results/bench/ab.csv)"
 	@echo "make bench-ab FASTMATH=1 - the same, the working tree compiled with fast-math against itself (ab_fastmath.csv)"
 	@echo "make -j2 workprecision / make stability - error against run time; stiff and extreme cases"
@@ -81,6 +82,9 @@ bench: setup
 REV ?= HEAD
 bench-instr: setup
 	$(PY) -m wetlib.drivers.bench_instr $(if $(TREE),--tree $(TREE),)
+
+bench-speedup: setup
+	$(PY) -m wetlib.drivers.speedup
 
 bench-ab: setup
 	$(PY) -m wetlib.drivers.bench_ab $(if $(filter 1,$(FASTMATH)),--fastmath,$(REV))

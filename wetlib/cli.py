@@ -14,6 +14,7 @@ simulation starts or any file is written.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from .engines import backends
@@ -189,8 +190,20 @@ def scene_from_args(args, params=None):
 
 
 def set_threads(backend, threads):
-    """--threads: what the engine's registry entry says its threads are (backends.set_threads)."""
+    """--threads: what the engine's registry entry says its threads are (backends.set_threads).
+    More threads than free cores: one warning line with what that cost when measured (the
+    threads wait for each other at every pass; the result stays the same bits)."""
     backends.set_threads(backend, threads)
+    if threads > 1:
+        from .drivers.speedup import busy_cost, free_cores
+        free = free_cores()
+        if free is not None and threads > round(free):
+            cost = busy_cost()
+            said = (f"measured: {cost[0]} threads with {cost[1]} core(s) busy ran {cost[2]:.2f}x "
+                    f"one thread (results/bench/speedup.csv)" if cost else
+                    "make bench-speedup measures what that costs")
+            print(f"warning: --threads {threads} with about {free:.1f} of {os.cpu_count()} cores "
+                  f"free: {said}", file=sys.stderr)
 
 
 def cmd_run(args):
