@@ -50,6 +50,15 @@ def test_figure_and_busy_cost_from_a_table(tmp_path):
     assert speedup.busy_cost(str(tmp_path / "missing")) is None
 
 
+def test_the_committed_table_is_its_csv():
+    """results/bench/speedup.md, which the docs link to, is what its csv gives today."""
+    import os
+    out = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results",
+                       "bench")
+    with open(os.path.join(out, "speedup.md")) as f:
+        assert f.read() == speedup.table(out)
+
+
 def test_threads_above_the_free_cores_warn_in_one_line(monkeypatch, capsys):
     from wetlib.engines.fast import max_threads, set_threads
     if max_threads() < 2:

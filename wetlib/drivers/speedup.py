@@ -13,7 +13,8 @@ threads than the machine has free cores (free_cores below).
 The systems are the bench's tiled 1000-grain wet aggregate (bench.bench_spec), energy budget
 on, as runs have it. Before each point the cores' use by other processes is sampled
 (/proc/stat) and written beside it: a point taken on a busy machine says so.
-Writes results/bench/speedup.csv, speedup.json and speedup.png.
+Writes results/bench/speedup.csv, speedup.json, speedup.png and speedup.md (the table the
+docs link to, written from the csv alone: a test writes it again and requires it unchanged).
 """
 from __future__ import annotations
 
@@ -151,6 +152,7 @@ def measure(out, repeats=3, sizes=SIZES, max_threads=None):
                {"serial_fraction_amdahl": fit, "busy_machine": busy, "cores": os.cpu_count(),
                 "git_commit": commit, "versions": versions("fast"), "repeats": repeats})
     figure(out)
+    write_table(out)
     return 0
 
 
@@ -181,6 +183,34 @@ def busy_cost(out=None):
         return None
     r = rows[-1]
     return int(r["threads"]), int(r["busy_cores"]), r["speedup"]
+
+
+def table(out):
+    """speedup.md: the measured points and the fits, from speedup.csv and speedup.json."""
+    import json
+    rows = read_rows(out)
+    with open(os.path.join(out, "speedup.json")) as f:
+        meta = json.load(f)
+    lines = ["# Speed-up of the fast engine against threads", "",
+             "Written by `make bench-speedup` (wetlib/drivers/speedup.py) from speedup.csv; do "
+             "not edit.", f"Commit {meta['git_commit']}, {meta['cores']} cores, medians of "
+             f"{meta['repeats']} runs each; spread: the fastest and slowest run's ratio.", "",
+             "| grains | threads | cores held by other work | particle-steps/s | speed-up "
+             "[spread] | efficiency |", "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {int(r['grains']):,} | {int(r['threads'])} | {int(r['busy_cores'])} "
+                     f"(measured {r['others_load']:.2f}) | {r['particle_steps_per_s']:.3g} | "
+                     f"{r['speedup']:.2f} [{r['speedup_min']:.2f}, {r['speedup_max']:.2f}] | "
+                     f"{r['efficiency']:.2f} |")
+    lines += ["", "Amdahl's serial fraction f (S = 1 / (f + (1 - f) / p), least squares in 1 / S):"]
+    lines += [f"- {int(n):,} grains: f = {f:.3f}" for n, f in sorted(meta["serial_fraction_amdahl"].items(),
+                                                               key=lambda kv: int(kv[0]))
+              if f is not None]
+    return "\n".join(lines) + "\n"
+
+
+def write_table(out):
+    atomic.write_text(os.path.join(out, "speedup.md"), table(out))
 
 
 def figure(out):
@@ -232,10 +262,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="python3 -m wetlib.drivers.speedup", description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=os.path.join(bench.ROOT, "results", "bench"))
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--figure-only", action="store_true", help="redraw speedup.png from the csv")
+    ap.add_argument("--figure-only", action="store_true",
+                    help="redraw speedup.png and speedup.md from the csv")
     a = ap.parse_args(argv)
     if a.figure_only:
         figure(a.out)
+        write_table(a.out)
         return 0
     return measure(a.out, a.repeats)
 
