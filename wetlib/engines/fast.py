@@ -18,7 +18,6 @@ import numpy as np
 from . import fast_kernels as K
 from .neighbours import VerletList
 from .reference import ReferenceEngine
-from ..physics import portable_math
 from ..physics.law import migration, rolling, willett
 
 
@@ -259,10 +258,9 @@ def law_vectors(p, dt, delta0, bridges, period_y, half_skin, energy=False, exter
     mat, liq, num = p.material, p.liquid, p.numerics
     b = bridges
     known = b is not None and b.V_b0 is not None
-    d0, c2 = willett.reach_constants(portable_math.cbrt(b.V_b0) if known else 0.0, liq.theta)
     prm = np.array([dt, mat.kn, mat.kt, mat.gamma_n, mat.gamma_t, mat.mu, liq.xi, liq.eta, delta0,
-                    b.V_b0 if known else 0.0, liq.lambda_c, b.d_rupt_max() if known else -np.inf,
-                    period_y, half_skin, mat.mu_r, mat.eta_r, d0, c2, liq.theta])
+                    b.V_b0 if known else 0.0, liq.lambda_c, period_y, half_skin, mat.mu_r,
+                    mat.eta_r, liq.theta])
     flg = np.array([num.clip_normal, num.coulomb == "elastic", b is not None,
                     b is not None and b.wetted, liq.wet_walls, energy, external,
                     rolling.needed(p), willett.needed(p), interval,

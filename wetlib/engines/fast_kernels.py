@@ -47,8 +47,8 @@ _give_back = njit(cache=True, error_model="numpy")(migration.give_back)
 _draw = njit(cache=True, error_model="numpy")(migration.draw)
 
 # slots of the scalar parameter vector `prm` (built by fast.FastEngine._prm)
-(P_DT, P_KN, P_KT, P_GN, P_GT, P_MU, P_XI, P_ETA, P_DELTA0, P_VB0, P_LAMC, P_DRUPT0,
- P_PERIOD, P_HALF_SKIN, P_MU_R, P_ETA_R, P_W_D0, P_W_C2, P_THETA) = range(19)
+(P_DT, P_KN, P_KT, P_GN, P_GT, P_MU, P_XI, P_ETA, P_DELTA0, P_VB0, P_LAMC,
+ P_PERIOD, P_HALF_SKIN, P_MU_R, P_ETA_R, P_THETA) = range(16)
 # slots of the integer flag vector `flg`
 (F_CLIP, F_ELASTIC, F_WET, F_WETTED, F_WET_WALLS, F_ENERGY, F_HAS_EXT, F_ROLLING, F_WILLETT,
  F_INTERVAL, F_MIGRATE) = range(11)
@@ -214,6 +214,24 @@ def _wall_shift(wpts, ref_wpts):
 
 
 # -------------------------------------------------------------------------- liquid layer
+@njit(cache=True, error_model="numpy")
+def _new_bridge(k, Ri, Rj, wall, V, alive, Vb, Rb, lam, d_rupt, formed, prm, flg):
+    """A bridge of volume V forms on pair k: its R, lambda and d_rupt from V, as the
+    capillary law's `CapillaryLaw.constants` (law/capillary.py, law/willett.py). Both ways a
+    bridge forms call it: at contact with the wetting-time volume (_bridge, V = V_b0) and from
+    the films (_migrate). Not inlined: it runs once in a bridge's life."""
+    alive[k] = True
+    Vb[k] = V
+    if flg[F_WILLETT]:      # law/willett.py: its R, gap unit and reach
+        Rb[k], lam[k] = _willett_bridge(Ri, Rj, wall, V)
+        d0, c2 = _willett_reach_constants(_cbrt(V), prm[P_THETA])
+        d_rupt[k] = _willett_reach(Rb[k], d0, c2)
+    else:
+        Rb[k], lam[k] = bridge_constants(Ri, Rj, wall, V, prm[P_LAMC])
+        d_rupt[k] = (1.0 + 0.5 * prm[P_THETA]) * _cbrt(V)     # capillary.rupture_distance
+    formed[k] += 1
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def _bridge(k, delta, vn, Ri, Rj, wall, alive, Vb, Rb, lam, d_rupt, formed, ruptured, prm, flg):
     """Life cycle of pair k's bridge at gap delta (rupture, then formation: as
@@ -226,15 +244,7 @@ def _bridge(k, delta, vn, Ri, Rj, wall, alive, Vb, Rb, lam, d_rupt, formed, rupt
     # flag is read last, so that only a touching pair without a bridge reads it)
     if (flg[F_WETTED] and not alive[k] and delta <= 0.0 and (flg[F_WET_WALLS] or not wall)
             and not flg[F_MIGRATE]):
-        alive[k] = True
-        Vb[k] = prm[P_VB0]
-        if flg[F_WILLETT]:      # law/willett.py: its R, gap unit and reach
-            Rb[k], lam[k] = _willett_bridge(Ri, Rj, wall, prm[P_VB0])
-            d_rupt[k] = _willett_reach(Rb[k], prm[P_W_D0], prm[P_W_C2])
-        else:
-            Rb[k], lam[k] = bridge_constants(Ri, Rj, wall, prm[P_VB0], prm[P_LAMC])
-            d_rupt[k] = prm[P_DRUPT0]
-        formed[k] += 1
+        _new_bridge(k, Ri, Rj, wall, prm[P_VB0], alive, Vb, Rb, lam, d_rupt, formed, prm, flg)
     fc = fv = 0.0
     if alive[k]:
         if prm[P_XI] > 0 and flg[F_WILLETT]:
@@ -265,18 +275,8 @@ def _migrate(I, J, n, radii, cflag, alive, Vb, Rb, lam, d_rupt, formed, film, pr
             continue
         V = _draw(film, i, j, wall, prm[P_VB0])
         if V > 0.0:
-            Ri = radii[i]
-            Rj = np.inf if wall else radii[j]
-            alive[k] = True
-            Vb[k] = V
-            if flg[F_WILLETT]:
-                Rb[k], lam[k] = _willett_bridge(Ri, Rj, wall, V)
-                d0, c2 = _willett_reach_constants(_cbrt(V), prm[P_THETA])
-                d_rupt[k] = _willett_reach(Rb[k], d0, c2)
-            else:
-                Rb[k], lam[k] = bridge_constants(Ri, Rj, wall, V, prm[P_LAMC])
-                d_rupt[k] = (1.0 + 0.5 * prm[P_THETA]) * _cbrt(V)
-            formed[k] += 1
+            _new_bridge(k, radii[i], np.inf if wall else radii[j], wall, V, alive, Vb, Rb, lam,
+                        d_rupt, formed, prm, flg)
 
 
 # ---------------------------------------------------------------------------------- step
