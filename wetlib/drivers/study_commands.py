@@ -21,10 +21,6 @@ from . import slurm, study, study_file
 from ..errors import ParameterError
 
 BENCH_CSV = os.path.join(study_file.ROOT, "results", "bench", "bench.csv")
-# bench.csv's case for (engine, wet): the 1000-grain aggregate, one thread
-BENCH_CASE = {("fast", False): "aggregate_dry", ("fast", True): "aggregate_wet",
-              ("reference", False): "aggregate_dry", ("reference", True): "aggregate_wet",
-              ("yade", False): "aggregate_dry", ("yade", True): "aggregate_wet_k1"}
 # What the bench's 1000-grain rate leaves out, measured here (2026-12-22, 2-core machine) on
 # `./wetdem run compression --n 20 --strain 0.05` and `impact --n 20 --duration 2e-3`:
 # - seconds a step costs whatever the grain count (fast 14.6 us a step at 20 grains against
@@ -44,17 +40,22 @@ FIGURES_S = 3.0
 def throughput(backend, wet, bridge_every=1):
     """Particle-steps a second of one engine on one core, from results/bench/bench.csv (None
     where the bench has no such row)."""
-    case = BENCH_CASE[(backend, wet)]
-    if backend == "yade" and wet and bridge_every >= 10:
-        case = "aggregate_wet_k10"
+    # the bench's rows of this engine on the 1000-grain aggregate, one thread, as runs are
+    # (energy budget on); of those, the one with the largest bridge_every up to the run's
+    prefix = "aggregate_wet" if wet else "aggregate_dry"
+    best = None
     try:
         with open(BENCH_CSV, newline="") as f:
             for r in csv.DictReader(f):
-                if r["backend"] == backend and r["case"] == case:
-                    return float(r["particle_steps_per_s"])
+                k = int(r["bridge_every"])
+                if (r["backend"] == backend and r["case"].startswith(prefix)
+                        and r["packing"] == "scene" and r["threads"] == "1"
+                        and r["energy_budget"] == "True" and k <= bridge_every
+                        and (best is None or k > best[0])):
+                    best = (k, float(r["particle_steps_per_s"]))
     except (OSError, KeyError, ValueError):
-        pass
-    return None
+        return None
+    return best[1] if best else None
 
 
 def estimate_s(grains, steps, backend, wet, bridge_every=1, output_rows=0):
