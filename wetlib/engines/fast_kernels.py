@@ -27,11 +27,11 @@ from ..physics.law import capillary, lubrication, migration, normal, rolling, ta
 # digests of those modules change with them (tests/test_portable_math.py holds them equal to the
 # files), and with them this file, which recompiles the kernels.
 CALLED_SOURCES_SHA256 = {"physics/portable_math.py": "97a1701a61d4dc31",
-                         "physics/law/normal.py": "533f5954b7fa08be",
-                         "physics/law/tangential.py": "8554a3426902bc9d",
-                         "physics/law/capillary.py": "146990831315ec45",
-                         "physics/law/lubrication.py": "bc033d655ea62eba",
-                         "physics/law/rolling.py": "665306e7a725b0cc",
+                         "physics/law/normal.py": "2c49fa4b12b24ece",
+                         "physics/law/tangential.py": "3cb03b4c15384a50",
+                         "physics/law/capillary.py": "47066581c0bccbdf",
+                         "physics/law/lubrication.py": "e740bd611cee53a7",
+                         "physics/law/rolling.py": "03f38a7f1f6ad6ec",
                          "physics/law/willett.py": "416302d20a97a7c2",
                          "physics/law/migration.py": "17c23b6f94276bbb"}
 # exp the same on every CPU (libm's picks an FMA path by CPU: portable_math)
@@ -70,6 +70,15 @@ rotate_spring = njit(cache=True, error_model="numpy")(tangential.rotate_spring)
 capillary_force = njit(cache=True, error_model="numpy")(capillary.force_with(_exp))
 bridge_constants = njit(cache=True, error_model="numpy")(capillary.bridge)
 viscous_force = njit(cache=True, error_model="numpy")(lubrication.force)
+# each part's energy term of one step (the reference calls the same functions on arrays)
+_normal_dissipation = njit(cache=True, inline="always", error_model="numpy")(normal.dissipation)
+_capillary_work = njit(cache=True, inline="always", error_model="numpy")(capillary.work)
+_lubrication_dissipation = njit(cache=True, inline="always",
+                                error_model="numpy")(lubrication.dissipation)
+_tangential_work_lost = njit(cache=True, inline="always", error_model="numpy")(tangential.work_lost)
+_tangential_spring = njit(cache=True, inline="always", error_model="numpy")(tangential.spring_energy)
+_rolling_work = njit(cache=True, inline="always", error_model="numpy")(rolling.work)
+_rolling_spring = njit(cache=True, inline="always", error_model="numpy")(rolling.spring_energy)
 
 
 # ------------------------------------------------------------------------ neighbour cells
@@ -450,9 +459,9 @@ def _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, u, n_prev, m_r, kt, dt, n
     vn_old = esc[k, 10]
     vn_new = (vj0 - vel[i, 0]) * n0 + (vj1 - vel[i, 1]) * n1 + (vj2 - vel[i, 2]) * n2
     vn = 0.5 * (vn_old + vn_new)
-    out[A_DN] = -dt * esc[k, 0] * vn
-    out[A_WC] = dt * esc[k, 8] * vn
-    out[A_DL] = -dt * esc[k, 9] * vn
+    out[A_DN] = _normal_dissipation(esc[k, 0], vn, dt)
+    out[A_WC] = _capillary_work(esc[k, 8], vn, dt)
+    out[A_DL] = _lubrication_dissipation(esc[k, 9], vn, dt)
     out[A_DT] = 0.0
     f0, f1, f2 = esc[k, 5], esc[k, 6], esc[k, 7]
     if f0 != 0.0 or f1 != 0.0 or f2 != 0.0:
@@ -470,18 +479,17 @@ def _energy_terms(k, I, J, vel, angvel, wvel, fj, esc, u, n_prev, m_r, kt, dt, n
         v2 = (vj2 - vel[i, 2]) + (wj0 * cj1 - wj1 * cj0) - (wi0 * ci1 - wi1 * ci0)
         vv = v0 * n0 + v1 * n1 + v2 * n2
         v0, v1, v2 = v0 - vv * n0, v1 - vv * n1, v2 - vv * n2
-        out[A_DT] = -dt * (f0 * 0.5 * (s0 + v0) + f1 * 0.5 * (s1 + v1) + f2 * 0.5 * (s2 + v2))
+        out[A_DT] = _tangential_work_lost(f0, f1, f2, s0, s1, s2, v0, v1, v2, dt)
     out[A_WW] = 0.0
     if wall:
         out[A_WW] = -dt * (fj[k, 0] * vj0 + fj[k, 1] * vj1 + fj[k, 2] * vj2)
-    out[A_ET] = 0.5 * kt * (u[k, 0] * u[k, 0] + u[k, 1] * u[k, 1] + u[k, 2] * u[k, 2])
+    out[A_ET] = _tangential_spring(u[k, 0], u[k, 1], u[k, 2], kt)
     if rolling_on and contact:
         # the rolling torque's work at mid-step (w = w_i - w_j) and its spring's energy
         w0, w1, w2 = angvel[i, 0] - wj0, angvel[i, 1] - wj1, angvel[i, 2] - wj2
-        out[A_DR] = dt * (esc[k, 14] * 0.5 * (esc[k, 17] + w0) + esc[k, 15] * 0.5 * (esc[k, 18] + w1)
-                          + esc[k, 16] * 0.5 * (esc[k, 19] + w2))
-        out[A_ER] = 0.5 * (m_r[k, 0] * m_r[k, 0] + m_r[k, 1] * m_r[k, 1]
-                           + m_r[k, 2] * m_r[k, 2]) / esc[k, 20]
+        out[A_DR] = _rolling_work(esc[k, 14], esc[k, 15], esc[k, 16], esc[k, 17], esc[k, 18],
+                                  esc[k, 19], w0, w1, w2, dt)
+        out[A_ER] = _rolling_spring(m_r[k, 0], m_r[k, 1], m_r[k, 2], esc[k, 20])
 
 
 @njit(cache=True, error_model="numpy")

@@ -16,7 +16,7 @@ from .bridges import LiquidBridges
 from .neighbours import (PairTable, moving_pairs, VerletList, Walls, contact_kinematics, pair_geometry,
                          pair_sum)
 from ..physics import law
-from ..physics.law import normal, rolling, tangential
+from ..physics.law import capillary, lubrication, normal, rolling, tangential
 from ..physics.params import Params
 from ..physics.portable_math import dot
 from ..physics.vectors import cross
@@ -253,22 +253,24 @@ class ReferenceEngine:
         vrel_c = self._relative_velocity(g.i[c], g.j[c], ci, cj)
         nc = g.n[c]
         vt_new = vrel_c - np.einsum("ij,ij->i", vrel_c, nc)[:, None] * nc
-        vt_mid = 0.5 * (vt + vt_new)
+        # each part's energy term (physics/law/), the functions the compiled kernels call
         f_dash = fn_c - mat.kn * (-g.delta[c])
-        e["D_normal"] += -dt * dot(f_dash, vn[c])
-        E_t = 0.5 * mat.kt * float(np.einsum("ij,ij->", u_c, u_c))
-        e["D_tangential"] += -dt * float(np.einsum("ij,ij->", ft, vt_mid)) - (E_t - self._E_t_spring)
+        e["D_normal"] += float(np.sum(normal.dissipation(f_dash, vn[c], dt)))
+        E_t = float(np.sum(tangential.spring_energy(*u_c.T, mat.kt)))
+        e["D_tangential"] += (float(np.sum(tangential.work_lost(*ft.T, *vt.T, *vt_new.T, dt)))
+                              - (E_t - self._E_t_spring))
         self._E_t_spring = E_t
         if fc is not None:
-            e["W_capillary"] += dt * dot(fc, vn)
-            e["D_lubrication"] += -dt * dot(fv, vn)
+            e["W_capillary"] += float(np.sum(capillary.work(fc, vn, dt)))
+            e["D_lubrication"] += float(np.sum(lubrication.dissipation(fv, vn, dt)))
         if roll is not None:
             t_r, w_old, k_r, m_c = roll
             ic, jc = g.i[c], g.j[c]
             wall_c = jc >= self.n
             w_new = self.angvel[ic] - np.where(wall_c[:, None], 0.0, self.angvel[np.where(wall_c, 0, jc)])
-            E_r = float(np.sum(rolling.spring_energy(m_c, k_r)))
-            e["D_rolling"] += dt * float(np.einsum("ij,ij->", t_r, 0.5 * (w_old + w_new))) - (E_r - self._E_r_spring)
+            E_r = float(np.sum(rolling.spring_energy(*m_c.T, k_r)))
+            e["D_rolling"] += (float(np.sum(rolling.work(*t_r.T, *w_old.T, *w_new.T, dt)))
+                               - (E_r - self._E_r_spring))
             self._E_r_spring = E_r
         wall = g.j >= self.n
         if wall.any():

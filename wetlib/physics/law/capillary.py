@@ -114,6 +114,12 @@ def force_array(delta, R, xi, lam, d_rupt):
     return np.where(delta <= d_rupt, f, 0.0)
 
 
+def work(fc, vn_mid, dt):
+    """W_capillary of one step: the capillary force's work at the mid-step normal velocity
+    (scalars or arrays alike: both engines call this one function)."""
+    return dt * fc * vn_mid
+
+
 def critical_dt(pairs, params, delta0):
     """No term: a bridge's stiffness, at most xi R / lambda at delta = 0+, is far below the
     contact spring beside it (as for Willett's law: willett.critical_dt gives the numbers)."""

@@ -44,6 +44,12 @@ def force_array(delta, vn, R, eta, delta0):
     return -coefficient(R, eta, delta, delta0) * np.asarray(vn, dtype=float)
 
 
+def dissipation(fv, vn_mid, dt):
+    """D_lubrication of one step: minus the viscous force's work at the mid-step normal
+    velocity (scalars or arrays alike: both engines call this one function)."""
+    return -dt * fv * vn_mid
+
+
 def critical_dt(pairs, params, delta0):
     """2 m* / c at contact over the candidate pairs (R = sqrt(Ri Rj), Ri at a wall)."""
     eta = params.liquid.eta

@@ -43,6 +43,12 @@ def force_array(delta, vn, kn, gamma_n, clip=True):
     return np.maximum(f, 0.0) if clip else f
 
 
+def dissipation(f_dashpot, vn_mid, dt):
+    """D_normal of one step: minus the dashpot force's work at the mid-step normal velocity
+    (scalars or arrays alike: both engines call this one function)."""
+    return -dt * f_dashpot * vn_mid
+
+
 def reduced_mass(mi, mj):
     """m* of a pair (mj = inf: a wall or a fixed sphere, m* = mi)."""
     return mi if math.isinf(mj) else mi * mj / (mi + mj)

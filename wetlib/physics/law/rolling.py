@@ -86,9 +86,16 @@ def torque_array(m, w, n, fn, r_eff, k_r, c_r, mu_r, dt):
     return np.where(slide[:, None], m, m + c_r[:, None] * w), m
 
 
-def spring_energy(m, k_r):
-    """|m|^2 / (2 k_r) of each contact (k_r > 0 wherever the part is on)."""
-    return 0.5 * (m[:, 0] * m[:, 0] + m[:, 1] * m[:, 1] + m[:, 2] * m[:, 2]) / k_r
+def spring_energy(m0, m1, m2, k_r):
+    """|m|^2 / (2 k_r) of a contact's rolling spring (k_r > 0 wherever the part is on; in
+    E_el). Scalars or arrays alike: both engines call this one function."""
+    return 0.5 * (m0 * m0 + m1 * m1 + m2 * m2) / k_r
+
+
+def work(t0, t1, t2, a0, a1, a2, w0, w1, w2, dt):
+    """The rolling torque's work over one step, dt T . (w_i - w_j) at mid-step (a before the
+    velocity update, w after); D_rolling is this less the spring's gain."""
+    return dt * (t0 * 0.5 * (a0 + w0) + t1 * 0.5 * (a1 + w1) + t2 * 0.5 * (a2 + w2))
 
 
 # ------------------------------------------------------------------ time step

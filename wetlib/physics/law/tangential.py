@@ -103,6 +103,18 @@ def force_array(u, vt, fn, kt, gamma_t, mu, dt, coulomb="trial"):
     return ft, u
 
 
+def work_lost(f0, f1, f2, s0, s1, s2, v0, v1, v2, dt):
+    """Minus the tangential force's work over one step, at the mid-step slip (s before the
+    velocity update, v after); D_tangential is this less the spring's gain (spring_energy).
+    Scalars or arrays alike: both engines call this one function."""
+    return -dt * (f0 * 0.5 * (s0 + v0) + f1 * 0.5 * (s1 + v1) + f2 * 0.5 * (s2 + v2))
+
+
+def spring_energy(u0, u1, u2, kt):
+    """kt |u|^2 / 2 of a contact's spring (in E_el)."""
+    return 0.5 * kt * (u0 * u0 + u1 * u1 + u2 * u2)
+
+
 def critical_dt(pairs, params, delta0):
     """The tangential spring-dashpot's critical step: effective mass 2/7 m* (a sphere's
     rolling inertia at its contact point)."""
