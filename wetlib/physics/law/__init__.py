@@ -4,11 +4,13 @@ tangential, capillary, lubrication) and the parts beyond it (rolling, willett, m
 A part owns its parameters (`PARAMETERS`: name, unit, range, help; the CLI flags and the
 validation come from them), whether a run needs it (`needed`), its force or torque (a scalar
 function the compiled kernels call, and its NumPy twin the reference engine calls, held
-pointwise equal by the tests), its critical time-step term and its energy term.
+pointwise equal by the tests), its critical time-step term and its energy term of one step
+(one function for scalars and arrays, which the compiled budget and the reference both call;
+each part's docstring names its budget entry).
 
 A part the run's parameters do not need is not in the step. The engines still call each
-part's functions by name (reference.py, bridges.py, fast_kernels.py), and keep the energy
-terms themselves (each part's docstring names its budget entry).
+part's functions by name (reference.py, bridges.py, fast_kernels.py) and hold the budget's
+slots.
 """
 from __future__ import annotations
 
