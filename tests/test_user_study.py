@@ -220,3 +220,27 @@ def test_the_demo_and_runs_leave_the_work_tree_clean(tmp_path):
     for path in ("runs/demo/impact/summary.json", "cache/aggregate_x.npz",
                  "wetlib/engines/__pycache__/fast_kernels.x.nbi"):
         assert subprocess.run(["git", "check-ignore", "-q", path], cwd=ROOT).returncode == 0, path
+
+
+def test_plan_says_a_packing_it_must_build_and_cached_only_skips_it(tmp_path, monkeypatch):
+    """A packing missing from the cache is a simulation: the plan says so before building it,
+    and --cached-only lists the row without an estimate (building nothing)."""
+    import io
+    from wetlib.scenes import packing
+    monkeypatch.setattr(packing, "CACHE_DIR", str(tmp_path / "empty_cache"))
+    (tmp_path / "one.toml").write_text(TINY.replace("seeds = 2", "seeds = 1")
+                                       .replace("[0.01, 0.072]", "[0.072]")
+                                       .replace("[0.5, 1.0]", "[1.0]"))
+    st = study_file.read(str(tmp_path / "one.toml"))
+    out = io.StringIO()
+    assert study_commands.plan(st, stream=out, cached_only=True) == {}
+    text = out.getvalue()
+    assert "no estimate: its aggregate packing is not built yet" in text
+    assert "not estimated: 1 row(s)" in text
+    assert not os.path.exists(tmp_path / "empty_cache")            # nothing was built
+    out = io.StringIO()
+    est = study_commands.plan(st, stream=out)
+    assert len(est) == 1 and "building its aggregate packing first" in out.getvalue()
+    out = io.StringIO()                                              # now cached: said no more
+    assert len(study_commands.plan(st, stream=out, cached_only=True)) == 1
+    assert "building" not in out.getvalue()

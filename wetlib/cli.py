@@ -168,6 +168,9 @@ def build_parser():
                                                                 "(default: the file's, else fast)")
     st.add_argument("--threads", type=int, default=1, help="fast engine threads a row (default 1)")
     st.add_argument("--stale", action="store_true", help="plan, run: stale rows run again too")
+    st.add_argument("--cached-only", action="store_true",
+                    help="plan: estimate only the rows whose packings are built (a packing not "
+                    "in the cache is a simulation to build)")
     st.add_argument("--row", help="run: this row alone, in this process")
     st.add_argument("--partition", help="submit: the Slurm partition")
     st.add_argument("--account", help="submit: the Slurm account")
@@ -234,7 +237,7 @@ def cmd_study(args):
     st = study_file.read(args.file, args.quick, args.results)
     backend = args.backend or st.backend
     if args.action == "plan":
-        sc.plan(st, backend, args.jobs, args.stale)
+        sc.plan(st, backend, args.jobs, args.stale, cached_only=args.cached_only)
     elif args.action == "run" and args.row:
         set_threads(st.rows.get(args.row, {}).get("backend") or backend, args.threads)
         sc.run_one(st, args.row, backend)

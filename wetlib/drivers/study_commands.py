@@ -103,8 +103,14 @@ def study_wall_time(est, jobs):
     return wall_time(est.values(), jobs) + (FIGURES_S if est else 0.0)
 
 
-def plan(st, backend=None, jobs=1, stale=False, stream=sys.stdout):
-    """Print the rows and the estimate of what is left; returns {id: estimated seconds}."""
+def plan(st, backend=None, jobs=1, stale=False, stream=sys.stdout, cached_only=False):
+    """Print the rows and the estimate of what is left; returns {id: estimated seconds}.
+
+    An estimate needs the row's packing (its grains, and a column's height sets its duration).
+    A packing not in the cache is built first, which is a simulation (minutes for thousands of
+    grains): each is said before it starts. With cached_only the row is listed without an
+    estimate instead."""
+    from ..scenes import packing
     backend = backend or st.backend
     marks = states(st, backend)
     todo = _todo(st, backend, stale)
@@ -112,14 +118,21 @@ def plan(st, backend=None, jobs=1, stale=False, stream=sys.stdout):
           f"results in {st.results}", file=stream)
     print(f"{'row':32s} {'state':8s} {'engine':9s} {'grains':>7s} {'steps':>10s} {'estimate':>10s}  why",
           file=stream)
-    est = {}
+    est, unbuilt = {}, []
     for rid, row in st.rows.items():
         state, why = marks[rid]
         be = row["backend"] or backend
         cells = ["", "", ""]
         if rid in todo:
+            def say(kind, spec, rid=rid):
+                print(f"  (row {rid}: building its {kind} packing first, a simulation; it is "
+                      "cached for the run. --cached-only skips it)", file=stream, flush=True)
             try:
-                grains, steps, loop = _row_estimate(row, backend)
+                with packing.on_cache_miss("refuse" if cached_only else say):
+                    grains, steps, loop = _row_estimate(row, backend)
+            except packing.NotBuilt as exc:
+                why = f"no estimate: {exc}"
+                unbuilt.append(rid)
             except ParameterError as exc:
                 why = f"refused: {exc}"
             else:
@@ -132,6 +145,9 @@ def plan(st, backend=None, jobs=1, stale=False, stream=sys.stdout):
           f"{_human(study_wall_time(est, jobs))} (each engine's cost per particle-step from "
           f"{os.path.relpath(BENCH_CSV, study_file.ROOT)}, plus the per-step and per-row overheads "
           "in study_commands.py)", file=stream)
+    if unbuilt:
+        print(f"not estimated: {len(unbuilt)} row(s) whose packings are not built (plan without "
+              "--cached-only builds them)", file=stream)
     return est
 
 

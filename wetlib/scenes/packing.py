@@ -12,6 +12,7 @@ the result is then handed to any engine:
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -172,6 +173,31 @@ def _code_hash(root=None):
     return h.hexdigest()
 
 
+class NotBuilt(Exception):
+    """A packing that is not in the cache, where only the cache may be read (cached_only)."""
+
+    def __init__(self, kind, spec):
+        super().__init__(f"its {kind} packing is not built yet")
+        self.kind, self.spec = kind, spec
+
+
+# what a packing not in the cache does: built (None), said before it is built (a callable of
+# kind and spec), or refused (NotBuilt): `study plan` says it, or with --cached-only refuses it
+_ON_MISS = {"action": None}
+
+
+@contextlib.contextmanager
+def on_cache_miss(action):
+    """Within: each packing missing from the cache is said (action a callable(kind, spec),
+    called before the build) or refused (action "refuse": NotBuilt)."""
+    old = _ON_MISS["action"]
+    _ON_MISS["action"] = action
+    try:
+        yield
+    finally:
+        _ON_MISS["action"] = old
+
+
 def _cached(kind, spec, build):
     """Build once per spec, code version and building engine; cache keyed by their hash, as
     a data-only state file (its checksum checked on every load). A damaged entry is rebuilt;
@@ -186,6 +212,11 @@ def _cached(kind, spec, build):
             return state_file.read(path, ())[1]
         except state_file.StateFileError as exc:
             print(f"packing cache {path}: not usable ({exc}); rebuilding it", file=sys.stderr, flush=True)
+    action = _ON_MISS["action"]
+    if action == "refuse":
+        raise NotBuilt(kind, spec)
+    if action is not None:
+        action(kind, spec)
     data = build(spec)
     try:
         os.makedirs(CACHE_DIR, exist_ok=True)
