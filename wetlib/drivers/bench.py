@@ -412,6 +412,8 @@ def _write(out, rows, notes, commit):
         pass
     write_json(os.path.join(out, "bench.json"), {"rows": rows, "notes": notes, "versions": v,
                                                  "git_commit": commit})
+    from .bench_table import write as write_table
+    write_table(out)            # bench.md: the table the docs point to
     print(open(os.path.join(out, "bench.csv")).read())
     print(json.dumps(notes, indent=1))
 
