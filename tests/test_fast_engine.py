@@ -14,6 +14,7 @@ import pytest
 from wetlib.engines import backends, fast
 from wetlib.physics.law import capillary, lubrication, normal, tangential
 from wetlib.engines import fast_kernels as K
+from wetlib.engines import kernel_records as records
 from wetlib.physics.params import Liquid, Material, Numerics, Params
 from wetlib.scenes import SceneSpec, WallSpec
 
@@ -367,9 +368,10 @@ def test_yade_liquid_kernel_equals_numpy_liquid_layer():
     formed, ruptured = np.zeros(npair, np.int64), np.zeros(npair, np.int64)
     fpair, kfc, kfv, tot = np.zeros((npair, 3)), np.zeros(npair), np.zeros(npair), np.zeros((n + 1, 3))
     held, body, body_f, stale = np.zeros(n, bool), np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros(n, np.int64)
-    m, s = K.liquid_forces(v.i, v.j, pos2, vel, radii, fixed, walls.points, walls.normals,
-                           walls.velocities, *fast.bridge_arrays(b_k), formed, ruptured, fpair,
-                           kfc, kfv, tot, held, body, body_f, stale, prm, flg)
+    W = records.Walls(walls.points, walls.normals, walls.velocities, walls.points, tot[n:])
+    hand = records.Handover(fpair, kfc, kfv, tot, held, body, body_f, stale)
+    m, s = K.liquid_forces(v.i, v.j, pos2, vel, radii, fixed, W,
+                           records.bridges(b_k, formed, ruptured), hand, prm, flg)
     assert ruptured.sum() == b_np.n_ruptured > 0
     assert formed.sum() == b_np.n_formed - b_k.n_formed > 0
     assert np.array_equal(b_k.table["alive"], b_np.table["alive"])
@@ -383,9 +385,36 @@ def test_yade_liquid_kernel_equals_numpy_liquid_layer():
     assert s == 0 and np.array_equal(body[:m], want) and np.array_equal(body_f[:m], tot[want])
     # at k > 1 YADE holds forces: a body that had one at the last call and has none now is stale
     held[:] = True
-    m2, s2 = K.liquid_forces(v.i, v.j, pos2, vel, radii, fixed, walls.points, walls.normals,
-                             walls.velocities, *fast.bridge_arrays(b_k), formed, ruptured, fpair,
-                             kfc, kfv, tot, held, body, body_f, stale, prm, flg)
+    m2, s2 = K.liquid_forces(v.i, v.j, pos2, vel, radii, fixed, W,
+                             records.bridges(b_k, formed, ruptured), hand, prm, flg)
     has = np.any(tot_np[:n] != 0, axis=1) & ~fixed
     assert m2 == m and 0 < s2 and np.array_equal(stale[:s2], np.nonzero(~has)[0])
     assert np.array_equal(held, has)
+
+
+def test_the_numba_defect_that_keeps_the_pair_functions_on_arrays():
+    """kernel_records.py's rule, checked on this numba: inside a prange body a write through a
+    record's field is dropped, and one through a local name bound before the loop is kept (the
+    way run_steps passes its records to the pair functions). If numba keeps both one day, this
+    fails and says so: the pair functions may then take the records too."""
+    from collections import namedtuple
+    from numba import njit, prange
+    Rec = namedtuple("Rec", "a b")
+
+    @njit(parallel=True, cache=False)
+    def through_field(r):
+        for q in prange(r.a.shape[0]):
+            r.a[q] = 1.0
+
+    @njit(parallel=True, cache=False)
+    def through_local(r):
+        b = r.b
+        for q in prange(b.shape[0]):
+            b[q] = 1.0
+
+    r = Rec(np.zeros(8), np.zeros(8))
+    through_field(r)
+    through_local(r)
+    assert np.all(r.b == 1.0), "a write through a local name inside prange was lost"
+    assert np.all(r.a == 0.0), ("numba now keeps writes through a record's field inside prange: "
+                                "the pair functions may take records (kernel_records.py)")

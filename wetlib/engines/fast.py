@@ -16,6 +16,7 @@ import types
 import numpy as np
 
 from . import fast_kernels as K
+from . import kernel_records as records
 from .neighbours import VerletList
 from .reference import ReferenceEngine
 from ..physics.law import migration, rolling, willett
@@ -47,9 +48,7 @@ def _keep_openmp_threads():
     numba.set_num_threads(_REQUESTED or 1)
 
 
-_NO_ROLLING = np.zeros((0, 3))    # the rolling spring's place when the part is off
 _NO_INTERVAL = np.zeros(0)        # the interval sums' place when the scene keeps none
-_NO_FILM = np.zeros(0)            # the films' place when the liquid does not migrate
 _POOL_STARTED = False
 _REQUESTED = None
 _SAID = []
@@ -147,12 +146,6 @@ class FastEngine(ReferenceEngine):
         if getattr(self, "formed", None) is not None and self.bridges is not None:
             self.bridges.add_events(self.formed, self.ruptured)
 
-    def _bridge_arrays(self):
-        if self.bridges is None:
-            z = np.zeros(len(self.verlet.i))
-            return z.astype(np.bool_), z, z, z, z
-        return bridge_arrays(self.bridges)
-
     def _prm(self):
         return law_vectors(self.p, self.dt, self.delta0, self.bridges, float(self.period_y or 0.0),
                            0.5 * self.verlet.skin, self.track_energy, self.external_force is not None,
@@ -184,21 +177,9 @@ class FastEngine(ReferenceEngine):
         while left > 0:
             if self.verlet.needs_rebuild(self.pos, self.walls):
                 self._rebuild()
-            prm, flg = self._prm()
-            alive, Vb, Rb, lam, d_rupt = self._bridge_arrays()
-            c = self.contacts
-            w = self.walls
-            done = K.run_steps(
-                left, self.verlet.i, self.verlet.j, self.ip, self.jp,
-                self.jorder, self.wall_pairs, self.pos, self.vel, self.angvel, self.radii,
-                self.inv_m, self.inv_I, self.g_mobile, ext, w.points, w.normals, w.velocities,
-                self.verlet.ref_pos, self.verlet.ref_walls, c["u"], c["n_prev"],
-                c["m_r"] if self.rolling else _NO_ROLLING, alive, Vb,
-                Rb, lam, d_rupt, self.formed, self.ruptured, self.fj, self.ti, self.tj, self.cflag,
-                self.rec if record else self.rec[:0], self.esc, self.eterm, self.wall_force,
-                self.acc, _NO_INTERVAL if self.interval_sums is None else self.interval_sums,
-                _NO_FILM if self.bridges is None or self.bridges.film is None else self.bridges.film,
-                prm, flg)
+            done = K.run_steps(left, *self._records(ext, record), self.acc,
+                               _NO_INTERVAL if self.interval_sums is None else self.interval_sums,
+                               *self._prm())
             self.step_count += done
             self.time += done * self.dt
             left -= done
@@ -210,6 +191,19 @@ class FastEngine(ReferenceEngine):
             self._last_stale = True
         else:
             self.last = None       # not recorded: no stale pair arrays under `last`
+
+    def _records(self, ext, record):
+        """The state the kernels step, as the named records of kernel_records.py: views of
+        this engine's arrays, so that the kernels update them in place."""
+        v, w = self.verlet, self.walls
+        bodies = records.Bodies(self.pos, self.vel, self.angvel, self.radii, self.inv_m,
+                                self.inv_I, self.g_mobile, ext, v.ref_pos)
+        walls = records.Walls(w.points, w.normals, w.velocities, v.ref_walls, self.wall_force)
+        pairs = records.Pairs(v.i, v.j, self.ip, self.jp, self.jorder, self.wall_pairs,
+                              self.cflag, self.fj, self.ti, self.tj,
+                              self.rec if record else self.rec[:0], self.esc, self.eterm)
+        return (bodies, walls, pairs, records.contacts(self.contacts),
+                records.bridges(self.bridges, self.formed, self.ruptured))
 
     def run(self, n_steps, every=None, callback=None):
         n_steps = int(n_steps)
@@ -268,12 +262,6 @@ def law_vectors(p, dt, delta0, bridges, period_y, half_skin, energy=False, exter
     return prm, flg
 
 
-def bridge_arrays(bridges):
-    """The bridge table's columns the kernels update in place: alive, V_b, R, lambda, d_rupt."""
-    t = bridges.table
-    return t["alive"], t["V_b"], t["R"], t["lam"], t["d_rupt"]
-
-
 def available():
     try:
         import numba  # noqa: F401
@@ -305,11 +293,13 @@ def compile_kernels():
     K.liquid_state(*x, e.pos.copy(), e.pos.copy(), e.vel.copy(), 1e-8, e.pos, w.points, w.points)
     npair = len(v.i)
     cnt = np.zeros(npair, dtype=np.int64)
-    K.liquid_forces(v.i, v.j, e.pos, e.vel, e.radii, e.fixed, w.points, w.normals, w.velocities,
-                    *bridge_arrays(e.bridges), cnt, cnt.copy(), np.zeros((npair, 3)),
-                    np.zeros(npair), np.zeros(npair), np.zeros((e.n + len(w), 3)),
-                    np.zeros(e.n, dtype=np.bool_), np.zeros(e.n, dtype=np.int64),
-                    np.zeros((e.n, 3)), np.zeros(e.n, dtype=np.int64), *e._prm())
+    hand = records.Handover(np.zeros((npair, 3)), np.zeros(npair), np.zeros(npair),
+                      np.zeros((e.n + len(w), 3)), np.zeros(e.n, dtype=np.bool_),
+                      np.zeros(e.n, dtype=np.int64), np.zeros((e.n, 3)),
+                      np.zeros(e.n, dtype=np.int64))
+    K.liquid_forces(v.i, v.j, e.pos, e.vel, e.radii, e.fixed,
+                    records.Walls(w.points, w.normals, w.velocities, v.ref_walls, hand.tot[e.n:]),
+                    records.bridges(e.bridges, cnt, cnt.copy()), hand, *e._prm())
     return time.perf_counter() - t0
 
 

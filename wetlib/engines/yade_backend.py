@@ -25,7 +25,8 @@ from itertools import repeat
 
 from . import fast_kernels as K
 from .bridges import LiquidBridges
-from .fast import CellList, bridge_arrays, law_vectors
+from . import kernel_records as records
+from .fast import CellList, law_vectors
 from .neighbours import moving_pairs, pair_geometry
 from .backends import Frame, walls_of
 from ..errors import BlowUp
@@ -192,10 +193,12 @@ class LiquidEngine:
         pos, vel = self._read_state()
         t = self._tick("state reads + neighbours", t)
         v, w = self.verlet, self.walls
-        m, s = K.liquid_forces(v.i, v.j, pos, vel, self.radii, self.fixed, w.points,
-                               w.normals, w.velocities, *bridge_arrays(self.bridges),
-                               self.formed, self.ruptured, self.fpair, self.fc, self.fv,
-                               self.tot, self.held, self.body, self.body_f, self.stale,
+        hand = records.Handover(self.fpair, self.fc, self.fv, self.tot, self.held, self.body,
+                          self.body_f, self.stale)
+        m, s = K.liquid_forces(v.i, v.j, pos, vel, self.radii, self.fixed,
+                               records.Walls(w.points, w.normals, w.velocities, v.ref_walls,
+                                       self.tot[self.n:]),
+                               records.bridges(self.bridges, self.formed, self.ruptured), hand,
                                self.prm, self.flg)
         t = self._tick("compiled bridge kernel", t)
         self._apply(self.body[:m].tolist(), self.body_f[:m].tolist(), self.stale[:s].tolist())
