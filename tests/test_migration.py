@@ -118,7 +118,7 @@ def test_compiled_exchange_is_the_bridge_tables_bit_for_bit():
     (LiquidBridges.exchange) on the same pairs, films and bridges: the same bits, for both
     capillary laws, with wall pairs, caps and dry films among them."""
     from types import SimpleNamespace
-    from wetlib.engines import fast, fast_kernels as K, kernel_records as R
+    from wetlib.engines import fast, fast_kernels as K
     from wetlib.engines.bridges import LiquidBridges
     rng = np.random.default_rng(7)
     n, npair = 40, 300
@@ -145,8 +145,7 @@ def test_compiled_exchange_is_the_bridge_tables_bit_for_bit():
         cflag = np.where(delta <= 0, 2, 0).astype(np.int64)
         formed = np.zeros(npair, dtype=np.int64)
         prm, flg = fast.law_vectors(Params(liquid=liq), 8e-8, 1e-6, b, 0.0, 1e-4)
-        L = R.Bridges(al, Vb, Rb, lam, dr, formed, formed.copy(), film)
-        K._migrate(I, J, cflag, radii, L, prm, flg)
+        K._migrate(I, J, n, radii, cflag, al, Vb, Rb, lam, dr, formed, film, prm, flg)
         assert np.array_equal(al, t["alive"]) and np.array_equal(Vb, t["V_b"])
         new = al & ~start[0]
         assert new.sum() > 20 and (~al & (delta <= 0)).sum() > 0    # formed, and dry films

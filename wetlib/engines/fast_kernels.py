@@ -266,14 +266,11 @@ def _bridge(k, delta, vn, Ri, Rj, wall, alive, Vb, Rb, lam, d_rupt, formed, rupt
 
 
 @njit(cache=True, error_model="numpy")
-def _migrate(I, J, flag, radii, L, prm, flg):
+def _migrate(I, J, n, radii, cflag, alive, Vb, Rb, lam, d_rupt, formed, film, prm, flg):
     """Liquid migration after the pair pass (bridges.LiquidBridges.exchange, law/migration.py):
     serial and in pair order, so the same bits on any thread count. The step's ruptured
     bridges (not alive, V_b > 0) give their liquid to the films; then each pair that touched
-    in this pass (flag 2) without a bridge takes its films' liquid as a new bridge.
-    L: the Bridges record (kernel_records.py)."""
-    n = radii.shape[0]
-    alive, Vb, film = L.alive, L.V_b, L.film
+    in this pass (cflag 2) without a bridge takes its films' liquid as a new bridge."""
     for k in range(I.shape[0]):
         if not alive[k] and Vb[k] > 0.0:
             _give_back(film, I[k], J[k], J[k] >= n, Vb[k])
@@ -283,12 +280,12 @@ def _migrate(I, J, flag, radii, L, prm, flg):
     for k in range(I.shape[0]):
         i, j = I[k], J[k]
         wall = j >= n
-        if flag[k] != 2 or alive[k] or (wall and not flg[F_WET_WALLS]):
+        if cflag[k] != 2 or alive[k] or (wall and not flg[F_WET_WALLS]):
             continue
         V = _draw(film, i, j, wall, prm[P_VB0])
         if V > 0.0:
-            _new_bridge(k, radii[i], np.inf if wall else radii[j], wall, V, alive, Vb, L.R,
-                        L.lam, L.d_rupt, L.formed, prm, flg)
+            _new_bridge(k, radii[i], np.inf if wall else radii[j], wall, V, alive, Vb, Rb, lam,
+                        d_rupt, formed, prm, flg)
 
 
 # ---------------------------------------------------------------------------------- step
@@ -519,43 +516,40 @@ def _accumulate(flag, eterm, acc, rolling_on):
 
 
 @njit(cache=True, error_model="numpy")
-def _interval_sum(B, W, P, sacc):
+def _interval_sum(I, J, pos, radii, wpts, wnrm, fj, cflag, sacc):
     """This step's sum f_z l_z (sigma_zz V: the force on j, the branch as the pair pass takes
     it) over the pairs with a force, in pair order, into the interval sums. Read back from the
     pair forces after the pass, so that a run without interval means pays nothing per pair."""
-    pos, radii = B.pos, B.radii
     n = pos.shape[0]
     s = 0.0
-    for k in range(P.i.shape[0]):
-        if P.flag[k]:
-            i, j = P.i[k], P.j[k]
+    for k in range(I.shape[0]):
+        if cflag[k]:
+            i, j = I[k], J[k]
             if j >= n:
-                delta, n0, n1, n2 = _wall_gap(i, j - n, pos, radii[i], W.points, W.normals)
+                delta, n0, n1, n2 = _wall_gap(i, j - n, pos, radii[i], wpts, wnrm)
                 b2 = (radii[i] + delta) * n2
             else:
                 b2 = pos[j, 2] - pos[i, 2]      # z is never periodic
-            s += P.fj[k, 2] * b2
+            s += fj[k, 2] * b2
     sacc[S_SIGMA_V] += s
     sacc[S_STEPS] += 1.0
 
 
 @njit(cache=True, error_model="numpy")
-def _near_pairs(B, W, P, L, eflag, act, margin, prm, flg):
+def _near_pairs(I, J, pos, radii, wpts, wnrm, cflag, alive, fj, eflag, act, margin, prm, flg):
     """The pairs the pair pass must visit until the grains and walls have moved margin / 2
     since now: every pair but those apart by more than `margin`, without a bridge and without
-    a spring (flag 0), which cannot touch before then and so carry no force. Their force
+    a spring (cflag 0), which cannot touch before then and so carry no force. Their force
     stays the zero their last pass wrote (set again here), their energy flag 0. Returns how
     many pairs are in act[:]."""
-    pos, radii, I, J, fj = B.pos, B.radii, P.i, P.j, P.fj
     n = pos.shape[0]
     na = 0
     for k in range(I.shape[0]):
         i, j = I[k], J[k]
-        near = P.flag[k] != 0 or (flg[F_WET] != 0 and L.alive[k])
+        near = cflag[k] != 0 or (flg[F_WET] != 0 and alive[k])
         if not near:
             if j >= n:
-                near = (_wall_gap(i, j - n, pos, radii[i], W.points, W.normals)[0]
-                        <= margin * (1.0 + 1e-9))
+                near = _wall_gap(i, j - n, pos, radii[i], wpts, wnrm)[0] <= margin * (1.0 + 1e-9)
             else:
                 d0, d1, d2 = _separation(i, j, pos, prm[P_PERIOD])
                 rm = radii[i] + radii[j] + margin
@@ -569,7 +563,7 @@ def _near_pairs(B, W, P, L, eflag, act, margin, prm, flg):
     return na
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def run_steps(n_steps, B, W, P, C, L, acc, sacc, prm, flg):
     """Advance up to n_steps; return the steps done (fewer when the neighbour list must be
     rebuilt: something moved more than half the skin since the last build).
@@ -577,18 +571,25 @@ def run_steps(n_steps, B, W, P, C, L, acc, sacc, prm, flg):
     B, W, P, C, L: the Bodies, Walls, Pairs, Contacts and Bridges records (kernel_records.py),
     updated in place; P.rec (pairs x 14, or 0 rows) receives the last step's pair geometry and
     forces; acc the energy budget (slots A_*); sacc the interval sums (F_INTERVAL, slots S_*).
+
+    The step itself (_steps) takes the records' arrays by position: numba (0.56) drops a write
+    made inside a prange body through a record's field, and a parallel step that unpacked the
+    records itself ran 24 more instructions a force pair (kernel_records.py).
     """
-    # the parallel loops below see the records' arrays as local names only: numba (0.56)
-    # drops a write made inside a prange body through a record's field (kernel_records.py)
-    pos, vel, angvel, radii, inv_m, inv_I = B.pos, B.vel, B.angvel, B.radii, B.inv_m, B.inv_I
-    g_mobile, ext, ref_pos = B.g_mobile, B.ext, B.ref_pos
-    wpts, wnrm, wvel, ref_wpts, wall_force = W.points, W.normals, W.velocities, W.ref_points, \
-        W.force
-    I, J, ip, jp, jorder, cflag = P.i, P.j, P.ip, P.jp, P.jorder, P.flag
-    fj, ti, tj, rec, esc, eterm = P.fj, P.ti, P.tj, P.rec, P.esc, P.eterm
-    u, n_prev, m_r = C.u, C.n_prev, C.m_r
-    alive, Vb, Rb, lam, d_rupt = L.alive, L.V_b, L.R, L.lam, L.d_rupt
-    formed, ruptured = L.formed, L.ruptured
+    return _steps(n_steps, P.i, P.j, P.ip, P.jp, P.jorder, P.wall_pairs, B.pos, B.vel, B.angvel,
+                  B.radii, B.inv_m, B.inv_I, B.g_mobile, B.ext, W.points, W.normals,
+                  W.velocities, B.ref_pos, W.ref_points, C.u, C.n_prev, C.m_r, L.alive, L.V_b,
+                  L.R, L.lam, L.d_rupt, L.formed, L.ruptured, P.fj, P.ti, P.tj, P.flag, P.rec,
+                  P.esc, P.eterm, W.force, acc, sacc, L.film, prm, flg)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _steps(n_steps, I, J, ip, jp, jorder, wall_pairs, pos, vel, angvel, radii, inv_m, inv_I,
+           g_mobile, ext, wpts, wnrm, wvel, ref_pos, ref_wpts, u, n_prev, m_r, alive, Vb, Rb,
+           lam, d_rupt, formed, ruptured, fj, ti, tj, cflag, rec, esc, eterm, wall_force, acc,
+           sacc, film, prm, flg):
+    """run_steps on the records' arrays (rec: P.rec; film: L.film, the liquid on each grain
+    where F_MIGRATE)."""
     n = pos.shape[0]
     npair = I.shape[0]
     nw = wpts.shape[0]
@@ -620,7 +621,8 @@ def run_steps(n_steps, B, W, P, C, L, acc, sacc, prm, flg):
         if math.sqrt(m2) + _wall_shift(wpts, ref_wpts) > prm[P_HALF_SKIN]:
             break
         if na < 0 or math.sqrt(mn2) + _wall_shift(wpts, near_wpts) > 0.5 * margin:
-            na = _near_pairs(B, W, P, L, eflag, act, margin, prm, flg)
+            na = _near_pairs(I, J, pos, radii, wpts, wnrm, cflag, alive, fj, eflag, act,
+                             margin, prm, flg)
             near_pos[:, :] = pos
             near_wpts[:, :] = wpts
             near2[:] = 0.0
@@ -644,13 +646,13 @@ def run_steps(n_steps, B, W, P, C, L, acc, sacc, prm, flg):
         if fused:
             _accumulate(eflag, eterm, acc, rolling_on)
         if flg[F_MIGRATE]:
-            _migrate(I, J, cflag, radii, L, prm, flg)
+            _migrate(I, J, n, radii, cflag, alive, Vb, Rb, lam, d_rupt, formed, film, prm, flg)
         if flg[F_INTERVAL]:      # before the positions move: the branches of this pass
-            _interval_sum(B, W, P, sacc)
+            _interval_sum(I, J, pos, radii, wpts, wnrm, fj, cflag, sacc)
         for w in range(nw):
             wall_force[w, 0] = wall_force[w, 1] = wall_force[w, 2] = 0.0
-        for q in range(P.wall_pairs.shape[0]):
-            k = P.wall_pairs[q]
+        for q in range(wall_pairs.shape[0]):
+            k = wall_pairs[q]
             w = J[k] - n
             wall_force[w, 0] += fj[k, 0]
             wall_force[w, 1] += fj[k, 1]
