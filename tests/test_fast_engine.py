@@ -393,10 +393,10 @@ def test_yade_liquid_kernel_equals_numpy_liquid_layer():
 
 
 def test_the_numba_defect_that_keeps_the_pair_functions_on_arrays():
-    """kernel_records.py's rule, checked on this numba: inside a prange body a write through a
-    record's field is dropped, and one through a local name bound before the loop is kept (the
-    way run_steps passes its records to the pair functions). If numba keeps both one day, this
-    fails and says so: the pair functions may then take the records too."""
+    """kernel_records.py's first reason, checked on this numba: inside a prange body a write
+    through a record's field is dropped, and one through a local name bound before the loop is
+    kept. If numba keeps both one day, this fails and says so: the pair functions may then
+    take the records (if the instruction count agrees: kernel_records.py's second reason)."""
     from collections import namedtuple
     from numba import njit, prange
     Rec = namedtuple("Rec", "a b")

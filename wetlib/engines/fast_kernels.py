@@ -563,7 +563,6 @@ def _near_pairs(I, J, pos, radii, wpts, wnrm, cflag, alive, fj, eflag, act, marg
     return na
 
 
-@njit(cache=True, error_model="numpy")
 def run_steps(n_steps, B, W, P, C, L, acc, sacc, prm, flg):
     """Advance up to n_steps; return the steps done (fewer when the neighbour list must be
     rebuilt: something moved more than half the skin since the last build).
@@ -572,9 +571,9 @@ def run_steps(n_steps, B, W, P, C, L, acc, sacc, prm, flg):
     updated in place; P.rec (pairs x 14, or 0 rows) receives the last step's pair geometry and
     forces; acc the energy budget (slots A_*); sacc the interval sums (F_INTERVAL, slots S_*).
 
-    The step itself (_steps) takes the records' arrays by position: numba (0.56) drops a write
-    made inside a prange body through a record's field, and a parallel step that unpacked the
-    records itself ran 24 more instructions a force pair (kernel_records.py).
+    A Python function: the compiled step (_steps) takes the records' arrays by position
+    (kernel_records.py says why: numba's dispatch of a namedtuple of arrays alone costs 0.35 ms
+    a call).
     """
     return _steps(n_steps, P.i, P.j, P.ip, P.jp, P.jorder, P.wall_pairs, B.pos, B.vel, B.angvel,
                   B.radii, B.inv_m, B.inv_I, B.g_mobile, B.ext, W.points, W.normals,
@@ -740,11 +739,21 @@ def liquid_state(x, y, z, pos, prev, vel, tau, ref_pos, wpts, ref_wpts):
     return math.sqrt(m2) + _wall_shift(wpts, ref_wpts)
 
 
-@njit(cache=True, error_model="numpy")
 def liquid_forces(I, J, pos, vel, radii, fixed, W, L, H, prm, flg):
+    """The YADE liquid engine's step (_liquid_forces) on the Walls, Bridges and Handover
+    records (kernel_records.py): H.fc, H.fv per pair, H.fpair the force on j, H.tot the sums
+    per body. Returns (m, s): H.body[:m] the mobile spheres with a force and H.body_f[:m] their
+    forces, H.stale[:s] those that had one at the last call and have none now."""
+    return _liquid_forces(I, J, pos, vel, radii, fixed, W.points, W.normals, W.velocities,
+                          L.alive, L.V_b, L.R, L.lam, L.d_rupt, L.formed, L.ruptured, H.fpair,
+                          H.fc, H.fv, H.tot, H.held, H.body, H.body_f, H.stale, prm, flg)
+
+
+@njit(cache=True, error_model="numpy")
+def _liquid_forces(I, J, pos, vel, radii, fixed, wpts, wnrm, wvel, alive, Vb, Rb, lam, d_rupt,
+                   formed, ruptured, fpair, fc, fv, tot, held, body, body_f, stale, prm, flg):
     """The YADE liquid engine's step: each pair's bridge life cycle and normal bridge force
-    (H.fc, H.fv per pair; H.fpair: the force on j), summed per body into H.tot (particles,
-    then walls). W, L, H: the Walls, Bridges and Handover records (kernel_records.py).
+    (fc, fv per pair; fpair: the force on j), summed per body into tot (particles, then walls).
     Returns (m, s): body[:m] are the mobile spheres with a nonzero force and body_f[:m] their
     forces, stale[:s] the spheres that had one at the last call (held[p]) and have none now:
     what is handed to YADE, packed so that Python converts no more than it must.
@@ -755,10 +764,6 @@ def liquid_forces(I, J, pos, vel, radii, fixed, W, L, H, prm, flg):
     """
     n = pos.shape[0]
     period = prm[P_PERIOD]
-    wpts, wnrm, wvel = W.points, W.normals, W.velocities
-    alive, Vb, Rb, lam, d_rupt = L.alive, L.V_b, L.R, L.lam, L.d_rupt
-    formed, ruptured = L.formed, L.ruptured
-    fpair, fc, fv, tot, held, body, body_f, stale = H
     for k in range(I.shape[0]):
         i, j = I[k], J[k]
         Ri = radii[i]

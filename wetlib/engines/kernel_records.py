@@ -1,22 +1,30 @@
 """The named state records between the engines and the compiled kernels (fast_kernels.py).
 
-A kernel takes the state it reads and writes as five records, not forty arrays by position:
+The engines hand the compiled step its state as five records, not forty arrays by position:
 the bodies, the walls, the pairs (the neighbour list and the step's pair arrays), the contacts
 (the columns each law part declares in its CONTACT_STATE, by the part's own names) and the
-bridges. numba types a namedtuple of arrays by its fields: a misspelt field fails at compile
-time, and reading one costs nothing at run time (the kernels' instruction counts are the same,
-results/bench/instructions.csv).
+bridges; YADE's liquid engine hands its kernel the walls, the bridges and its hand-over arrays.
+numba types a namedtuple of arrays by its fields: a misspelt field fails at compile time.
 
 A column of a part not in the step is an empty array in its record, so the records' types,
 and with them the compiled kernels, are the same for every run (no second compilation).
 
-One rule, from a numba 0.56 defect (Debian's; `tests/test_fast_engine.py` holds it): a write
-made inside a `prange` body through a record's field (`P.fj[k, 0] = f`, also in a function
-inlined there) is silently dropped; a write through a local name bound outside the loop
-(`fj = P.fj`) is kept. So `run_steps` unpacks the records into local names before its
-parallel loops, and the pair functions it calls there (`_pair`, `_energy_terms`, `_bridge`)
-take arrays; the serial kernels (`_near_pairs`, `_interval_sum`, `_migrate`,
-`liquid_forces`) take the records.
+The compiled kernels take the arrays by position: `fast_kernels.run_steps` and
+`liquid_forces` are Python functions that read the records' fields and call them. Three
+measured reasons:
+- numba 0.56 (Debian's) silently drops a write made inside a `prange` body through a record's
+  field (`P.fj[k, 0] = f`, also in a function inlined there); a write through a local name
+  bound before the loop is kept (`tests/test_fast_engine.py` holds both);
+- a parallel step that unpacked the records into local names itself counted 24 more
+  instructions a force-carrying pair than the same step given the arrays by position (wet
+  aggregate with the budget 909 against 885, `make bench-instr`:
+  results/bench/instructions_records_unpacked.csv against instructions_6dfde3a.csv);
+- numba's dispatch of a call with namedtuples of arrays costs about 0.35 ms (their type is
+  found field by field in Python), 28 times that of the same arrays by position: a compiled
+  wrapper paid it on every call, and the packing builds call the step once a step (one call
+  in `make bench-instr`'s 200 steps shows as 1492 instructions a dry force pair against 1482:
+  `instructions_records_compiled_door.csv`). Reading the fields in Python costs about 10 us a
+  call (a 100-grain `_advance(1)`, the best of 15: 62.6 us before the records, 72.0 with them).
 """
 from __future__ import annotations
 
