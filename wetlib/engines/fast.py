@@ -294,9 +294,9 @@ def compile_kernels():
     npair = len(v.i)
     cnt = np.zeros(npair, dtype=np.int64)
     hand = records.Handover(np.zeros((npair, 3)), np.zeros(npair), np.zeros(npair),
-                      np.zeros((e.n + len(w), 3)), np.zeros(e.n, dtype=np.bool_),
-                      np.zeros(e.n, dtype=np.int64), np.zeros((e.n, 3)),
-                      np.zeros(e.n, dtype=np.int64))
+                            np.zeros((e.n + len(w), 3)), np.zeros(e.n, dtype=np.bool_),
+                            np.zeros(e.n, dtype=np.int64), np.zeros((e.n, 3)),
+                            np.zeros(e.n, dtype=np.int64))
     K.liquid_forces(v.i, v.j, e.pos, e.vel, e.radii, e.fixed,
                     records.Walls(w.points, w.normals, w.velocities, v.ref_walls, hand.tot[e.n:]),
                     records.bridges(e.bridges, cnt, cnt.copy()), hand, *e._prm())
