@@ -4,7 +4,7 @@ The engines hand the compiled step its state as five records, not forty arrays b
 the bodies, the walls, the pairs (the neighbour list and the step's pair arrays), the contacts
 (the columns each law part declares in its CONTACT_STATE, by the part's own names) and the
 bridges; YADE's liquid engine hands its kernel the walls, the bridges and its hand-over arrays.
-numba types a namedtuple of arrays by its fields: a misspelt field fails at compile time.
+Fields are read by name: a misspelt field fails at the call, not as a wrong array in slot 31.
 
 A column of a part not in the step is an empty array in its record, so the records' types,
 and with them the compiled kernels, are the same for every run (no second compilation).
@@ -40,8 +40,11 @@ Walls = namedtuple("Walls", "points normals velocities ref_points force")
 # geometry and forces (0 rows on steps not recorded); esc, eterm: the energy budget's scratch
 Pairs = namedtuple("Pairs", "i j ip jp jorder wall_pairs flag fj ti tj rec esc eterm")
 # every part's per-contact columns, in law.PARTS order (tangential: u, n_prev; rolling: m_r)
-CONTACT_COLUMNS = tuple(law.contact_state(tuple(p.NAME for p in law.PARTS)))
-Contacts = namedtuple("Contacts", CONTACT_COLUMNS)
+_ALL_COLUMNS = law.contact_state(tuple(p.NAME for p in law.PARTS))
+Contacts = namedtuple("Contacts", tuple(_ALL_COLUMNS))
+# a column of a part not in the step: an empty array of its dtype, made once
+_ABSENT = {name: np.zeros((0,) + tuple(shape), dtype=np.asarray(fill).dtype)
+           for name, (fill, shape) in _ALL_COLUMNS.items()}
 # the bridge table's columns (bridges.py), the events counted, and each grain's film
 Bridges = namedtuple("Bridges", "alive V_b R lam d_rupt formed ruptured film")
 
@@ -49,12 +52,8 @@ Bridges = namedtuple("Bridges", "alive V_b R lam d_rupt formed ruptured film")
 def contacts(table):
     """The Contacts record of an engine's contact table: a column its parts did not declare
     is an empty (0, shape) array of the declared dtype, which no kernel reads."""
-    cols = law.contact_state(tuple(p.NAME for p in law.PARTS))
-    out = {}
-    for name, (fill, shape) in cols.items():
-        out[name] = (table[name] if name in table.data else
-                     np.zeros((0,) + tuple(shape), dtype=np.asarray(fill).dtype))
-    return Contacts(**out)
+    return Contacts(**{name: table[name] if name in table.data else _ABSENT[name]
+                       for name in _ALL_COLUMNS})
 
 
 def bridges(liquid, formed, ruptured):
