@@ -270,3 +270,17 @@ def test_a_run_that_ended_early_is_held_at_rest_in_the_seed_bands():
     assert y.shape == (2, 5) and np.array_equal(y[0], [0.0, 1e-3, 1e-6, 1e-6, 1e-6])
     assert np.array_equal(y[1], failed)
     assert abs(y.mean(axis=0)[3] - (0.03 + 1e-6) / 2) < 1e-15
+
+
+def test_run_of_a_done_row_runs_nothing_without_again(capsys):
+    """A repeated `study run NAME ID` of a done row would spend its hours again (a study row
+    runs for up to two hours) and rewrite its files: it says the row is done and leaves it."""
+    rows = study.read_rows("compression", True)
+    rid = next(r for r in rows
+               if study.run_state(os.path.join(study.out_dir("compression", True), r), rows[r],
+                                  study.DEFAULT_BACKEND)[0] == "done")
+    summary = os.path.join(study.out_dir("compression", True), rid, "summary.json")
+    before = os.stat(summary).st_mtime_ns
+    assert study.main(["run", "compression", rid, "--quick"]) == 0
+    assert "is done" in capsys.readouterr().err
+    assert os.stat(summary).st_mtime_ns == before

@@ -4,7 +4,7 @@ row that is not done.
     python3 -m wetlib.drivers.study status NAME [--quick] [--backend B]   # done, stale (why), missing;
                                                                   # running, pending, failed on Slurm
     python3 -m wetlib.drivers.study todo NAME [--quick] [--backend B] [--stale]   # the rows to run
-    python3 -m wetlib.drivers.study run NAME ID [--backend B] [--quick]
+    python3 -m wetlib.drivers.study run NAME ID [--backend B] [--quick] [--again]   # --again: a done row too
     python3 -m wetlib.drivers.study figure NAME [--quick]
     python3 -m wetlib.drivers.study submit NAME [--quick] [--partition P] [--dry-run]   # Slurm (slurm.py)
 
@@ -1107,6 +1107,7 @@ def main(argv=None):
     ap.add_argument("--partition", help="submit: the Slurm partition")
     ap.add_argument("--account", help="submit: the Slurm account")
     ap.add_argument("--dry-run", action="store_true", help="submit: print the scripts only")
+    ap.add_argument("--again", action="store_true", help="run: a row that is done too")
     a = ap.parse_args(argv)
     # scancel and Slurm's time limit send SIGTERM: the row stops cleanly (exit 143)
     from ..cli import exit_status
@@ -1131,6 +1132,12 @@ def _command(a, ap):
         rows = read_rows(a.name, a.quick)
         if a.row not in rows:
             raise ParameterError(f"row = {a.row!r} is not in studies/{a.name}.csv")
+        row_dir = os.path.join(out_dir(a.name, a.quick), a.row)
+        if not a.again and run_state(row_dir, rows[a.row], a.backend)[0] == "done":
+            # hours of a study row are not spent again by a repeated command
+            print(f"study {a.name}: row {a.row} is done (its summary.json records this row's "
+                  f"content); --again runs it anew", file=sys.stderr)
+            return 0
         from ..cli import set_threads
         set_threads(rows[a.row]["backend"] or a.backend, a.threads)
         run(a.name, a.row, a.backend, a.quick, rows)
