@@ -9,7 +9,8 @@ thread), twice: visiting every pair of the neighbour list, and visiting only the
 engine's own sub-list keeps (`fast_kernels._near_pairs`). What it leaves out: bridge formation
 (a bridge forms at contact: a handful a step here), the flags of the other parts, the wall
 sums, the rebuild and sub-list checks, recording. It checks itself against the engine: one
-step from the same state gives the same velocities to round-off (printed; it stops if not).
+step from the same state gives the same velocities and spins (printed; it stops beyond 1e-9
+relative; they have been bit for bit).
 
 It is a measurement, not an engine: no run uses it.
 The engine's own two wet cases are counted in the same run (as `make bench-instr` counts them),
@@ -149,23 +150,22 @@ e = be.engine
 e.track_energy = False
 be.advance({warm})
 v, L, C = e.verlet, e.bridges.table, e.contacts
+prm, flg = e._prm()
 if near_only:
     act = np.empty(len(v.i), dtype=np.uint64)
     eflag = np.zeros(len(v.i), dtype=np.int64)
-    prm, flg = e._prm()
     na = K._near_pairs(v.i, v.j, e.pos, e.radii, e.walls.points, e.walls.normals, e.cflag,
                        L["alive"], e.fj, eflag, act, prm[K.P_HALF_SKIN], prm, flg)
     act = act[:na].copy()
 else:
     act = np.arange(len(v.i), dtype=np.uint64)
-prm = e._prm()[0]
 state = [x.copy() for x in (e.pos, e.vel, e.angvel, C["u"], C["n_prev"], L["alive"], e.fj,
                             e.ti, e.tj, e.cflag)]
 pos, vel, angvel, u, n_prev, alive, fj, ti, tj, cflag = state
 args = (v.i, v.j, act, e.ip, e.jp, e.jorder, pos, vel, angvel, e.radii, e.inv_m, e.inv_I,
         e.g_mobile, e.walls.points, e.walls.normals, e.walls.velocities, u, n_prev, alive,
         L["R"], L["lam"], L["d_rupt"], fj, ti, tj, cflag, prm)
-if check:       # one step of each from the same state: the same velocities to round-off
+if check:       # one step of each from the same state: the same velocities, bit for bit
     minimal_steps(1, *args)
     be.advance(1)
     scale = np.abs(e.vel).max()

@@ -127,7 +127,7 @@ def main(argv=None):
     import pandas as pd
     tree = os.path.abspath(a.tree)
     commit = _commit(tree)
-    name = ("instructions.csv" if tree == os.path.abspath(ROOT) else f"instructions_{commit}.csv")
+    name = "instructions.csv" if tree == os.path.abspath(ROOT) else f"instructions_{commit}.csv"
     if a.cpu != "generic":
         name = name.replace(".csv", f"_{a.cpu}.csv")
     out = a.out or os.path.join(os.path.dirname(OUT), name)
