@@ -173,6 +173,8 @@ def build_parser():
                     "hours for 12 000 grains): estimate its row at its nominal size, with a bound "
                     "on the build")
     st.add_argument("--row", help="run: this row alone, in this process")
+    st.add_argument("--again", action="store_true", help="run --row: a done row too, and a row "
+                    "that is the same run as a done row is run, not copied")
     st.add_argument("--partition", help="submit: the Slurm partition")
     st.add_argument("--account", help="submit: the Slurm account")
     st.add_argument("--dry-run", action="store_true", help="submit: print the scripts only")
@@ -241,7 +243,7 @@ def cmd_study(args):
         sc.plan(st, backend, args.jobs, args.stale, cached_only=args.cached_only)
     elif args.action == "run" and args.row:
         set_threads(st.rows.get(args.row, {}).get("backend") or backend, args.threads)
-        sc.run_one(st, args.row, backend)
+        sc.run_one(st, args.row, backend, again=args.again)
     elif args.action == "run":
         if args.threads != 1:
             set_threads(backend, args.threads)          # refused here, before any row runs

@@ -5,6 +5,7 @@ row that is not done.
                                                                   # running, pending, failed on Slurm
     python3 -m wetlib.drivers.study todo NAME [--quick] [--backend B] [--stale]   # the rows to run
     python3 -m wetlib.drivers.study run NAME ID [--backend B] [--quick] [--again]   # --again: a done row too
+                                  # (and a row that is the same run as a done row: same_run.py)
     python3 -m wetlib.drivers.study figure NAME [--quick]
     python3 -m wetlib.drivers.study submit NAME [--quick] [--partition P] [--dry-run]   # Slurm (slurm.py)
 
@@ -113,6 +114,13 @@ def run_state(run_dir, row, backend):
     if old_budget:
         why.append(old_budget)
     return "stale", "; ".join(why) or "row hash differs"
+
+
+def done_line(name, rid):
+    """What a command to run a done row says instead (hours of a study row are not spent
+    again by a repeated command)."""
+    return (f"study {name}: row {rid} is done (its summary.json records this row's content); "
+            "--again runs it anew")
 
 
 def budget_predates(summary):
@@ -1134,9 +1142,10 @@ def _command(a, ap):
             raise ParameterError(f"row = {a.row!r} is not in studies/{a.name}.csv")
         row_dir = os.path.join(out_dir(a.name, a.quick), a.row)
         if not a.again and run_state(row_dir, rows[a.row], a.backend)[0] == "done":
-            # hours of a study row are not spent again by a repeated command
-            print(f"study {a.name}: row {a.row} is done (its summary.json records this row's "
-                  f"content); --again runs it anew", file=sys.stderr)
+            print(done_line(a.name, a.row), file=sys.stderr)
+            return 0
+        from .same_run import copy_twin
+        if not a.again and copy_twin(rows[a.row], a.backend, a.quick, row_dir):
             return 0
         from ..cli import set_threads
         set_threads(rows[a.row]["backend"] or a.backend, a.threads)

@@ -17,7 +17,7 @@ import subprocess
 import sys
 import time
 
-from . import slurm, study, study_file
+from . import same_run, slurm, study, study_file
 from ..errors import ParameterError
 
 BENCH_CSV = os.path.join(study_file.ROOT, "results", "bench", "bench.csv")
@@ -127,7 +127,12 @@ def plan(st, backend=None, jobs=1, stale=False, stream=sys.stdout, cached_only=F
         state, why = marks[rid]
         be = row["backend"] or backend
         cells = ["", "", ""]
-        if rid in todo:
+        twin = same_run.done_twin(row, backend, st.quick, st.row_dir(rid), also=(st.path,)) \
+            if rid in todo else None
+        if twin:
+            cells[2] = "copy"
+            why = f"the same run as {twin[0]}/{twin[1]} (done): copied, not run"
+        elif rid in todo:
             def say(kind, spec, rid=rid):
                 print(f"  (row {rid}: building its {kind} packing first, a simulation; it is "
                       "cached for the run. --cached-only skips it)", file=stream, flush=True)
@@ -252,14 +257,20 @@ def _last_line(log):
         return f"no log at {log}"
 
 
-def run_one(st, rid, backend=None):
-    """One row, in this process (the command run -j and Slurm give each row)."""
+def run_one(st, rid, backend=None, again=False):
+    """One row, in this process (the command run -j and Slurm give each row). A done row runs
+    only `again`; a row that is the same run as a done row is copied from it (same_run.py)."""
     from ..run.resources import check_memory
     backend = backend or st.backend
     if rid not in st.rows:
         raise ParameterError(f"row = {rid!r} is not a row of {st.path}")
     row = st.rows[rid]
     be = row["backend"] or backend
+    if not again and study.run_state(st.row_dir(rid), row, be)[0] == "done":
+        print(study.done_line(st.name, rid), file=sys.stderr)
+        return None
+    if not again and same_run.copy_twin(row, backend, st.quick, st.row_dir(rid), also=(st.path,)):
+        return None
     check_memory(row["scene_kwargs"].get("n"), be)
     spec = study.row_spec(row, backend)          # built once: the estimate's and the run's
     grains, steps, loop = _row_estimate(row, backend, spec)
