@@ -44,10 +44,25 @@ def test_the_rolling_studys_mu_r_0_rows_are_the_collapse_studys_runout_rows():
     assert same["rolling_runout/mu0_a8_s1"] == ["collapse/runout_a8_s1"]
 
 
-def test_only_rows_run_by_todays_arithmetic_lend_their_run():
+def test_only_rows_run_by_todays_arithmetic_lend_their_run(tmp_path):
     # runout_a2 ran at ce188d6 (after the portable arithmetic), runout_a5 at 3c6600b (before)
     assert same_run.lendable(os.path.join(COLLAPSE, "runout_a2"))
     assert not same_run.lendable(os.path.join(COLLAPSE, "runout_a5"))
+    # why: one run key before and after BITS_SINCE, two results (docs/reproducibility.md)
+    studies = os.path.dirname(COLLAPSE)
+    before, after = (os.path.join(studies, r) for r in
+                     ("strength/n1000", "capillary_law/exponential_g072_s0"))
+    st = study_file.read(os.path.join(study_file.PACKAGE_STUDIES, "capillary_law.toml"))
+    strength = study.read_rows("strength", False)
+    assert (same_run.run_key(strength["n1000"], "fast")
+            == same_run.run_key(st.rows["exponential_g072_s0"], st.backend))
+    assert not same_run.lendable(before) and same_run.lendable(after)
+    stress = [json.load(open(os.path.join(d, "summary.json")))["final_sigma_zz"] for d in (before, after)]
+    assert abs(stress[1] / stress[0] - 1) > 0.01, stress
+    # a row directory that is a link lends nothing
+    link = os.path.join(str(tmp_path), "row")
+    os.symlink(os.path.join(COLLAPSE, "runout_a2"), link)
+    assert not same_run.lendable(link)
 
 
 @pytest.mark.parametrize("quick", [False, True])

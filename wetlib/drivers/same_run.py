@@ -19,7 +19,7 @@ last commit that changed every run's bits without a model-version bump (the port
 arithmetic: packings and runs changed at round-off and then chaotically); the rows before it
 are still done by their hash (their results stand as measured), but a run today would give
 other bits (strength/n1000 from before it and capillary_law/exponential_g072_s0 after it, one
-key, differ by 15 % in their final stress), so they lend nothing. Without git's history
+key, differ in their final stress as two packings do), so they lend nothing. Without git's history
 nothing is lent. The copy holds the files as the done row's run wrote them, its columns as of
 its commit (a measure added since is added by `study restamp`).
 
@@ -52,6 +52,8 @@ def lendable(run_dir) -> bool:
     """Whether today's code gives the bits of this done row's run (module docstring)."""
     import numba
     import numpy
+    if os.path.islink(run_dir):
+        return False          # a row directory is written in place, never a link to elsewhere
     try:
         with open(os.path.join(run_dir, "params.json")) as f:
             meta = json.load(f)
