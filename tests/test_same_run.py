@@ -5,11 +5,12 @@ import gzip
 import io
 import json
 import os
+import shutil
 
 import pandas as pd
 import pytest
 
-from wetlib.drivers import same_run, study, study_commands, study_file
+from wetlib.drivers import same_run, slurm, study, study_commands, study_file
 
 COLLAPSE = os.path.join(study_file.PACKAGE_RESULTS, "studies", "collapse")
 # columns that every grain's position and velocity feed, computed by code unchanged since
@@ -145,3 +146,10 @@ def test_a_same_run_is_copied_and_gives_the_bits_a_run_gives(twins, capsys):
     # and a done row is not run again without --again
     study_commands.run_one(st, "twin")
     assert "is done" in capsys.readouterr().err
+    # Slurm: a row that is the same run as a done one is copied, not submitted
+    shutil.rmtree(twin)
+    out = io.StringIO()
+    slurm.submit(st, dry_run=True, stream=out)
+    said = out.getvalue()
+    assert "row twin is the same run as twins/base (done): it is copied here" in said
+    assert "ROWS=(other)" in said          # the one row that must run

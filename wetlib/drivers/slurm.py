@@ -27,7 +27,7 @@ import subprocess
 import sys
 import time
 
-from . import study
+from . import same_run, study
 from ..errors import ParameterError
 from ..run.rundir import write_json
 
@@ -250,6 +250,15 @@ def submit(st, backend=None, threads=1, partition=None, account=None, dry_run=Fa
         groups = {}
         for rid in todo:
             be = rows[rid]["backend"] or backend
+            twin = same_run.done_twin(rows[rid], backend, st.quick, st.row_dir(rid), also=(st.path,))
+            if twin:            # the same run as a done row: copied here in seconds, no job
+                if dry_run:
+                    print(f"study {name}: row {rid} is the same run as {twin[0]}/{twin[1]} (done): "
+                          "it is copied here, not submitted", file=stream)
+                else:
+                    same_run.copy_twin(rows[rid], backend, st.quick, st.row_dir(rid),
+                                       also=(st.path,), stream=stream)
+                continue
             try:
                 grains, steps = row_cost(rows[rid], backend)
             except ParameterError as exc:
