@@ -74,6 +74,37 @@ def study_section(name, quick):
     return lines + [""]
 
 
+def estimate_lines():
+    """`plan`'s estimate of each row's loop (summary estimate_s) against its measured loop
+    (wall_s), a line a study and size: the test of the estimate is a tiny study, and this is
+    where the cost model stands at the sizes that are run. Copied rows (same_run.py) ran
+    elsewhere and are left out; rows from before the estimate was recorded have none."""
+    import json
+    lines = ["## plan's estimates against the measured run time", "",
+             "Each row's loop as `plan` estimated it (the engine's bench rate times its grains and",
+             "steps, plus the measured overheads) against the loop's measured wall time, on the",
+             "machine that ran it (two cores, the other one mostly running another row; a row",
+             "paused meanwhile counts its pause).", "",
+             "| study | size | rows | measured / estimated: median | min | max |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for name in package_studies():
+        for quick, size in SIZES:
+            st = _read(name, quick)
+            ratios = []
+            for rid in st.rows:
+                try:
+                    with open(os.path.join(st.row_dir(rid), "summary.json")) as f:
+                        s = json.load(f)
+                except (OSError, ValueError):
+                    continue
+                if s.get("estimate_s") and s.get("wall_s") and "same_run_as" not in s:
+                    ratios.append(s["wall_s"] / s["estimate_s"])
+            if ratios:
+                lines.append(f"| {name} | {size} | {len(ratios)} | {np.median(ratios):.2f} | "
+                             f"{min(ratios):.2f} | {max(ratios):.2f} |")
+    return lines + [""]
+
+
 def text():
     out = ["# Results report", "",
            "Written by `./wetdem report` from the committed rows' summary.json files; do not edit",
@@ -87,6 +118,7 @@ def text():
         out.append("")
         for quick, _ in SIZES:
             out += study_section(name, quick)
+    out += estimate_lines()
     return "\n".join(out)
 
 
