@@ -296,7 +296,9 @@ def runout_figure(st, table, runs):
         fit = study.exponent_fit([(r.aspect_aimed, r.a, r.runout) for r in g.itertuples()
                                   if r.a >= L["high_a_min"]])
         text = f", above a = 2.8: exponent {fit['b']:.2f} ({fit['b_lo']:.2f} to {fit['b_hi']:.2f})" if fit else ""
-        _band(ax, a, lo, hi, mean, f"{curve} (n = {by.size().max()}){text}")
+        n_lo, n_hi = by.size().min(), by.size().max()    # seeds done at each aspect ratio
+        n = f"{n_hi}" if n_lo == n_hi else f"{n_lo} to {n_hi}"
+        _band(ax, a, lo, hi, mean, f"{curve} (n = {n}){text}")
         fits.append({"curve": curve, **({f"fit_{k}": v for k, v in fit.items()} if fit else {})})
     study._aspect_axes(ax, "runout (L - L0) / L0 (-), front: 99th percentile",
                        f"{st.name}: runout, mean over seeds, band {'+-1 std' if std else 'min to max'}")
