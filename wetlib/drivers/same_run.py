@@ -103,23 +103,40 @@ def study_files(also=()):
     return paths + [os.path.abspath(p) for p in also if os.path.abspath(p) not in paths]
 
 
+_KEYED = {}     # (file, quick, its tables' mtimes) -> [(study, row id, directory, row, engine, key)]
+
+
+def _keyed_rows(path, quick):
+    """Every row of one study file with its run key, read once a process while the file and
+    its tables are unchanged (a plan asks for each of its rows)."""
+    package = os.path.dirname(path) == os.path.abspath(study_file.PACKAGE_STUDIES)
+    tables = study.tables_dir() if package else os.path.dirname(path)
+    try:
+        stamp = (path, quick, tables, os.stat(path).st_mtime_ns,
+                 max((e.stat().st_mtime_ns for e in os.scandir(tables) if e.name.endswith(".csv")),
+                     default=0))
+    except OSError:
+        return []
+    if stamp not in _KEYED:
+        try:
+            st = study_file.read(path, quick, rows_dir=tables if package else None)
+        except ParameterError:
+            return []     # a file under edit cannot lend rows; it is not this row's error
+        _KEYED[stamp] = [(st.name, rid, st.row_dir(rid), row, row["backend"] or st.backend,
+                          run_key(row, st.backend)) for rid, row in st.rows.items()]
+    return _KEYED[stamp]
+
+
 def done_twin(row, backend, quick, run_dir, also=()):
     """(study name, row id, its directory) of the first done and lendable row, other than
     run_dir, whose run key is this row's; None where there is none."""
     key = run_key(row, backend)
     here = os.path.realpath(run_dir)
     for path in study_files(also):
-        package = os.path.dirname(path) == os.path.abspath(study_file.PACKAGE_STUDIES)
-        try:
-            st = study_file.read(path, quick, rows_dir=study.tables_dir() if package else None)
-        except ParameterError:
-            continue      # a file under edit cannot lend rows; it is not this row's error
-        for rid, other in st.rows.items():
-            d = st.row_dir(rid)
-            if (os.path.realpath(d) != here and run_key(other, st.backend) == key
-                    and study.run_state(d, other, other["backend"] or st.backend)[0] == "done"
-                    and lendable(d)):
-                return st.name, rid, d
+        for name, rid, d, other, be, other_key in _keyed_rows(path, quick):
+            if (other_key == key and os.path.realpath(d) != here
+                    and study.run_state(d, other, be)[0] == "done" and lendable(d)):
+                return name, rid, d
     return None
 
 
