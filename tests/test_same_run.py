@@ -16,6 +16,9 @@ COLLAPSE = os.path.join(study_file.PACKAGE_RESULTS, "studies", "collapse")
 # columns that every grain's position and velocity feed, computed by code unchanged since
 # BITS_SINCE (a measure whose own summation changed since, sigma_zz_interval, is not one)
 STATE_COLUMNS = ("time", "E_k", "E_p", "n_contacts", "n_bridges")
+# which committed rows lend their runs is read from git's history (same_run.lendable)
+needs_history = pytest.mark.skipif(not same_run.history_known(),
+                                   reason="git's history lacks BITS_SINCE (a shallow clone)")
 
 
 def _all_rows(quick):
@@ -45,6 +48,7 @@ def test_the_rolling_studys_mu_r_0_rows_are_the_collapse_studys_runout_rows():
     assert same["rolling_runout/mu0_a8_s1"] == ["collapse/runout_a8_s1"]
 
 
+@needs_history
 def test_only_rows_run_by_todays_arithmetic_lend_their_run(tmp_path):
     # runout_a2 ran at ce188d6 (after the portable arithmetic), runout_a5 at 3c6600b (before)
     assert same_run.lendable(os.path.join(COLLAPSE, "runout_a2"))
@@ -66,6 +70,7 @@ def test_only_rows_run_by_todays_arithmetic_lend_their_run(tmp_path):
     assert not same_run.lendable(link)
 
 
+@needs_history
 @pytest.mark.parametrize("quick", [False, True])
 def test_committed_rows_with_one_key_hold_the_same_bits(quick):
     """The rule's evidence: every two done rows with one run key that lend their runs, each

@@ -48,6 +48,15 @@ from ..errors import ParameterError
 BITS_SINCE = "0f19d9b"     # "the same bits on every x86-64 CPU" (issue 41, item 6)
 
 
+def history_known() -> bool:
+    """Whether git's history holds BITS_SINCE (a shallow clone may not: nothing is lent)."""
+    try:
+        return subprocess.run(["git", "-C", study_file.ROOT, "cat-file", "-e", BITS_SINCE + "^{commit}"],
+                              capture_output=True, timeout=10).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
 def lendable(run_dir) -> bool:
     """Whether today's code gives the bits of this done row's run (module docstring)."""
     import numba
