@@ -123,5 +123,9 @@ def text():
 
 
 def write(path=REPORT):
+    """REPORT.md, and results/bench/scene_costs.csv from the same rows (scene_costs.py)."""
+    from . import scene_costs
     atomic.write_text(path, text())
+    if path == REPORT:
+        scene_costs.write()
     return path

@@ -3,8 +3,9 @@ through make or on Slurm.
 
 - plan: every row, done, stale or missing (and why), its grains and steps, and the estimated
   run time of what is left: core-hours, and the wall time at -j N. The estimate is the engine's
-  measured cost (results/bench/bench.csv, `make bench`) times each row's grains and steps, plus
-  a per-step and a per-row overhead measured at small sizes (below).
+  measured cost (results/bench/bench.csv, `make bench`) times each row's grains and steps and
+  its kind's cost factor (scene_costs.py: measured on the committed rows), plus a per-step and
+  a per-row overhead measured at small sizes (below).
 - run -j N: the rows not done, N at a time, each under its lock with its log appended (the
   command Slurm's tasks run), resumable from checkpoints; then the figures.
 - status, submit: as the paper's studies (slurm.py); figure: the generic figures.
@@ -17,7 +18,7 @@ import subprocess
 import sys
 import time
 
-from . import same_run, slurm, study, study_file
+from . import same_run, scene_costs, slurm, study, study_file
 from ..errors import ParameterError
 
 BENCH_CSV = os.path.join(study_file.ROOT, "results", "bench", "bench.csv")
@@ -58,25 +59,27 @@ def throughput(backend, wet, bridge_every=1):
     return best[1] if best else None
 
 
-def estimate_s(grains, steps, backend, wet, bridge_every=1, output_rows=0):
-    """Estimated seconds of a row's loop: steps x (per-step overhead + grains / rate) and the
+def estimate_s(grains, steps, backend, wet, bridge_every=1, output_rows=0, factor=1.0):
+    """Estimated seconds of a row's loop: steps x (per-step overhead + grains / rate) x the
+    scene's cost factor (scene_costs.py: the bench's aggregate is not every scene), and the
     output rows' measures."""
     rate = throughput(backend, wet, bridge_every) or slurm.THROUGHPUT[backend]
-    return steps * (STEP_S[backend] + grains / rate) + output_rows * OUTPUT_ROW_S
+    return factor * steps * (STEP_S[backend] + grains / rate) + output_rows * OUTPUT_ROW_S
 
 
 def _row_estimate(row, backend, spec=None):
     """(grains, steps, loop seconds) of one row; its packing is built (or read from the cache)
     unless its scene `spec` is given."""
-    from ..physics.params import Liquid
+    from ..physics import law
     from ..run.runner import output_grid
     be = row["backend"] or backend
     spec = spec or study.row_spec(row, backend)
     k_out, n_rows = output_grid(spec)
     grains, steps = len(spec.radii), k_out * n_rows
-    wet = not Liquid(**row["liquid"]).is_dry
-    return grains, steps, estimate_s(grains, steps, be, wet, row["numerics"].get("bridge_every", 1),
-                                     n_rows)
+    wet = not spec.params.liquid.is_dry
+    cost = scene_costs.factor(row["scene"], be, wet, law.needed(spec.params), grains)
+    return grains, steps, estimate_s(grains, steps, be, wet, spec.params.numerics.bridge_every,
+                                     n_rows, cost)
 
 
 def states(st, backend):
@@ -156,8 +159,9 @@ def plan(st, backend=None, jobs=1, stale=False, stream=sys.stdout, cached_only=F
     total = sum(est.values())
     print(f"to run: {len(est)} row(s), {total / 3600:.3g} core-hours; wall time at -j {jobs}: "
           f"{_human(study_wall_time(est, jobs))} (each engine's cost per particle-step from "
-          f"{os.path.relpath(BENCH_CSV, study_file.ROOT)}, plus the per-step and per-row overheads "
-          "in study_commands.py)", file=stream)
+          f"{os.path.relpath(BENCH_CSV, study_file.ROOT)} times the kind of row's measured factor in "
+          f"{os.path.relpath(scene_costs.CSV, study_file.ROOT)}, plus the per-step and per-row "
+          "overheads in study_commands.py)", file=stream)
     if unbuilt:
         rows_s = sum(r for r, _ in unbuilt.values())
         build_s = sum(b for _, b in unbuilt.values())
