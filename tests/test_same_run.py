@@ -139,6 +139,7 @@ def test_a_same_run_is_copied_and_gives_the_bits_a_run_gives(twins, capsys):
     study_commands.plan(st, stream=out)
     line = [ln for ln in out.getvalue().splitlines() if ln.startswith("twin ")][0]
     assert "copy" in line and "the same run as twins/base" in line
+    assert "to copy: 1 row(s)" in out.getvalue()
     assert study_commands.run_one(st, "twin") is None
     assert "the same run as twins/base" in capsys.readouterr().err
     copied = _files(twin)

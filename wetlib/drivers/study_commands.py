@@ -125,7 +125,7 @@ def plan(st, backend=None, jobs=1, stale=False, stream=sys.stdout, cached_only=F
           file=stream)
     if not cached_only:
         _say_builds(st, backend, todo, stream)
-    est, unbuilt, first_needed = {}, {}, {}
+    est, unbuilt, first_needed, copies = {}, {}, {}, []
     for rid, row in st.rows.items():
         state, why = marks[rid]
         be = row["backend"] or backend
@@ -133,6 +133,7 @@ def plan(st, backend=None, jobs=1, stale=False, stream=sys.stdout, cached_only=F
         twin = same_run.done_twin(row, backend, st.quick, st.row_dir(rid), also=(st.path,)) \
             if rid in todo else None
         if twin:
+            copies.append(rid)
             cells[2] = "copy"
             why = f"the same run as {twin[0]}/{twin[1]} (done): copied, not run"
         elif rid in todo:
@@ -162,6 +163,9 @@ def plan(st, backend=None, jobs=1, stale=False, stream=sys.stdout, cached_only=F
           f"{os.path.relpath(BENCH_CSV, study_file.ROOT)} times the kind of row's measured factor in "
           f"{os.path.relpath(scene_costs.CSV, study_file.ROOT)}, plus the per-step and per-row "
           "overheads in study_commands.py)", file=stream)
+    if copies:
+        print(f"to copy: {len(copies)} row(s), the same runs as done rows (seconds each)",
+              file=stream)
     if unbuilt:
         rows_s = sum(r for r, _ in unbuilt.values())
         build_s = sum(b for _, b in unbuilt.values())
