@@ -1,12 +1,12 @@
 """A study row that is the same run as a done row of a study file is copied from it, not run.
 
 Sweeps overlap: the rolling-resistance study's mu_r = 0 rows are the collapse study's dry runout
-rows under other ids (12 of its 54 rows, a third of its core-hours), and a user's sweep often
-repeats a paper row as its baseline. What a row's run is made of is what `study.row_spec` and
+rows under other ids (18 of its 54 rows), and a user's sweep often repeats a paper row as its
+baseline. What a row's run is made of is what `study.row_spec` and
 `run_scene` are given: the scene, the scene's arguments, the parameters and the engine, with
 the model version that the row hash also holds (its bump marks a change of results). The
 engines are deterministic (the same bits on any thread count), so two rows equal in all of
-these give the same files; `tests/test_study.py` runs such a pair and compares their bytes.
+these give the same files; `tests/test_same_run.py` runs such a pair and compares their bytes.
 
 The run key is a digest of these with every default filled in and every number a float: a row
 that writes mu_r = 0 and one that leaves it out have one key; so have bridge_every = 10 and 1
@@ -19,9 +19,9 @@ last commit that changed every run's bits without a model-version bump (the port
 arithmetic: packings and runs changed at round-off and then chaotically); the rows before it
 are still done by their hash (their results stand as measured), but a run today would give
 other bits (strength/n1000 from before it and capillary_law/exponential_g072_s0 after it, one
-key, differ in their final stress as two packings do), so they lend nothing. Without git's history
-nothing is lent. The copy holds the files as the done row's run wrote them, its columns as of
-its commit (a measure added since is added by `study restamp`).
+key, differ in their final stress as two packings do), so they lend nothing. Without git's
+history nothing is lent. The copy holds the files as the done row's run wrote them, its columns
+as of its commit (`python3 -m wetlib.drivers.study restamp NAME` adds a measure made since).
 
 The copy is the done row's directory, its regular files only (no link is followed or copied),
 written under a temporary name and renamed into place, and its summary stamped for the new row
@@ -51,10 +51,11 @@ BITS_SINCE = "0f19d9b"     # "the same bits on every x86-64 CPU" (issue 41, item
 def history_known() -> bool:
     """Whether git's history holds BITS_SINCE (a shallow clone may not: nothing is lent)."""
     try:
-        return subprocess.run(["git", "-C", study_file.ROOT, "cat-file", "-e", BITS_SINCE + "^{commit}"],
-                              capture_output=True, timeout=10).returncode == 0
+        r = subprocess.run(["git", "-C", study_file.ROOT, "cat-file", "-e", f"{BITS_SINCE}^{{commit}}"],
+                           capture_output=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return False
+    return r.returncode == 0
 
 
 def lendable(run_dir) -> bool:
