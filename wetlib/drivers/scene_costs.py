@@ -17,8 +17,8 @@ the median error of the corrected model on each row with the factor taken from t
 (leave one out: the error a new row of that kind can expect). `./wetdem report` writes it
 again with the report, and a test requires it up to date. The rows ran on this 2-core machine,
 mostly beside another row; a row paused meanwhile counts its pause (the median keeps such
-rows from moving the factor). Copied rows (same_run.py) and rows of other machines' engines
-without a bench rate are left out.
+rows from moving the factor). Copied rows (same_run.py), rows of an engine the estimate does
+not know and rows whose parameters no longer validate are left out.
 """
 from __future__ import annotations
 
