@@ -70,6 +70,12 @@ def test_only_rows_run_by_todays_arithmetic_lend_their_run(tmp_path):
     assert not same_run.lendable(link)
 
 
+def _copied(d):
+    """A row copied from its twin (same_run_as) is no second run of it."""
+    with open(os.path.join(d, "summary.json")) as f:
+        return "same_run_as" in json.load(f)
+
+
 @needs_history
 @pytest.mark.parametrize("quick", [False, True])
 def test_committed_rows_with_one_key_hold_the_same_bits(quick):
@@ -78,7 +84,8 @@ def test_committed_rows_with_one_key_hold_the_same_bits(quick):
     column, to the last bit."""
     pairs = 0
     for rows in _all_rows(quick).values():
-        done = [(n, d) for n, d, s in rows if s == "done" and same_run.lendable(d)]
+        done = [(n, d) for n, d, s in rows if s == "done" and same_run.lendable(d)
+                and not _copied(d)]
         for (n1, d1), (n2, d2) in zip(done, done[1:]):
             a, b = (pd.read_csv(os.path.join(d, "timeseries.csv.gz")) for d in (d1, d2))
             for col in STATE_COLUMNS:
