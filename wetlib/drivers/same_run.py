@@ -176,11 +176,8 @@ def copy_twin(row, backend, quick, run_dir, also=(), stream=None) -> bool:
             _copy_files(src, tmp)
             with open(os.path.join(src, "summary.json")) as f:
                 summary = json.load(f)
-            from .. import MODEL_VERSION
-            summary.update(row_hash=study.row_hash(row, be),
-                           row_stamp={"row": row, "backend": be, "model_version": MODEL_VERSION},
-                           same_run_as={"study": name, "row": rid,
-                                        "run_key": run_key(row, backend)})
+            summary.update(study.content_stamp(row, be),
+                           same_run_as={"study": name, "row": rid, "run_key": run_key(row, backend)})
             rundir.write_json(os.path.join(tmp, "summary.json"), summary)
             rundir.commit(tmp, run_dir)
         except BaseException:

@@ -72,6 +72,13 @@ def row_hash(row, backend):
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def content_stamp(row, backend):
+    """What a done row's summary records of its content (run_state reads it back)."""
+    from .. import MODEL_VERSION
+    return {"row_hash": row_hash(row, backend),
+            "row_stamp": {"row": row, "backend": backend, "model_version": MODEL_VERSION}}
+
+
 def row_state(name, rid, row, backend, quick):
     """('done' | 'stale' | 'missing', why) for one row, read from its summary.json alone."""
     return run_state(os.path.join(out_dir(name, quick), rid), row, backend)
@@ -192,7 +199,6 @@ def run_row(row, backend, run_dir, meta, extra_summary=None, spec=None):
     """Run one row definition into run_dir, its summary stamped with the row's hash (so
     that it is done by content), and draw its figures; returns the summary. `spec`: the
     row's scene where the caller has built it already."""
-    from .. import MODEL_VERSION
     from ..run.plots import plot_run
     from ..run.runner import run_scene
     from ..run.resources import check_memory
@@ -200,8 +206,7 @@ def run_row(row, backend, run_dir, meta, extra_summary=None, spec=None):
     check_memory(row["scene_kwargs"].get("n"), be)
     spec = spec or row_spec(row, backend)
     from ..run.provenance import source_record
-    stamp = {"row_hash": row_hash(row, be),
-             "row_stamp": {"row": row, "backend": be, "model_version": MODEL_VERSION}}
+    stamp = content_stamp(row, be)
     # a row is done by content: it must name the exact code that ran it
     source, diff = source_record()
     if diff:
