@@ -24,9 +24,19 @@ def test_a_large_row_takes_its_kinds_factor_and_a_small_one_none():
     f = scene_costs.factor("column", "fast", False, parts, 3000)
     assert f == measured[("column", "fast", 0, "-")] and f > 1.5   # a dense, flowing pile
     assert scene_costs.factor("column", "fast", False, parts, 20) == 1.0
-    # a part no committed row has: at least the cost of the kind without it
+    # a kind of fewer than MIN_ROWS rows (one paused row would set it) and a part no committed
+    # row has: the cost of the kind without the extra part
     assert scene_costs.factor("column", "fast", False, parts + ("no_such_part",), 3000) == f
     assert scene_costs.factor("no_such_scene", "fast", False, parts, 3000) == 1.0
+    few = [r for r in scene_costs.table() if r["rows"] < scene_costs.MIN_ROWS and r["parts"] != "-"]
+    for r in few:
+        extra = tuple(r["parts"].split("+"))
+        base = [float(b["factor"]) for b in scene_costs.table()
+                if (b["scene"], b["backend"], b["wet"], b["parts"]) == (r["scene"], r["backend"], r["wet"], "-")
+                and b["rows"] >= scene_costs.MIN_ROWS]
+        base = base[0] if base else None
+        assert scene_costs.factor(r["scene"], r["backend"], bool(r["wet"]), parts + extra, 3000) \
+            == (base if base is not None else 1.0)
     plain = study_commands.estimate_s(3000, 1000, "fast", False)
     assert study_commands.estimate_s(3000, 1000, "fast", False, factor=f) == f * plain
 

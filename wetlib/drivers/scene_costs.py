@@ -7,7 +7,8 @@ neighbour list is built again often, and a rolling spring adds its work to every
 Each committed row records its measured loop (summary wall_s) and its steps: the cost factor
 of a kind of row is the median, over the committed rows of that kind, of the measured loop
 over the bench-rate model on the row's own steps (study_commands.estimate_s, factor 1). A kind
-is the scene, the engine, wet or dry and the law's parts beyond the paper's. Only rows of
+is the scene, the engine, wet or dry and the law's parts beyond the paper's; a kind takes its
+own factor from MIN_ROWS rows on (before, its kind without the extra parts'). Only rows of
 MIN_GRAINS grains or more are measured, and only such rows take a factor: below, the per-step
 and per-row overheads that study_commands measured at 20 grains dominate, and the bench's
 rate is not what is off.
@@ -35,6 +36,7 @@ COLUMNS = ("scene", "backend", "wet", "parts", "rows", "factor", "q25", "q75",
            "median_abs_error_leave_one_out")
 CLASSICAL = ("normal", "tangential", "capillary", "lubrication")
 MIN_GRAINS = 1000           # the bench aggregate's size
+MIN_ROWS = 3                # a median of fewer rows is one row's accident (a pause, a busy core)
 
 
 def kind(scene, backend, wet, parts):
@@ -101,16 +103,16 @@ def write(path=CSV, results=None):
 
 
 def factor(scene, backend, wet, parts, grains, path=CSV):
-    """The cost factor of this kind of row: 1 below MIN_GRAINS; a kind with extra parts and no
-    committed row takes its kind without them (an extra part adds work: the lower bound), and
-    1 where neither has rows."""
+    """The cost factor of this kind of row: 1 below MIN_GRAINS; a kind with extra parts and
+    fewer than MIN_ROWS committed rows takes its kind without them (an extra part adds work: the
+    lower bound), and 1 where neither has that many rows."""
     if grains < MIN_GRAINS:
         return 1.0
     want = kind(scene, backend, wet, parts)
     try:
         with open(path, newline="") as f:
             known = {(r["scene"], r["backend"], bool(int(r["wet"])), r["parts"]): float(r["factor"])
-                     for r in csv.DictReader(f)}
+                     for r in csv.DictReader(f) if int(r["rows"]) >= MIN_ROWS}
     except (OSError, KeyError, ValueError):
         return 1.0
     return known.get(want, known.get(want[:3] + ("-",), 1.0))
