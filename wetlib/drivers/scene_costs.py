@@ -30,11 +30,11 @@ import os
 import numpy as np
 
 from . import study_file
+from ..engines.backends import CLASSICAL     # the paper's parts: a kind names only the others
 
 CSV = os.path.join(study_file.ROOT, "results", "bench", "scene_costs.csv")
 COLUMNS = ("scene", "backend", "wet", "parts", "rows", "factor", "q25", "q75",
            "median_abs_error_leave_one_out")
-CLASSICAL = ("normal", "tangential", "capillary", "lubrication")
 MIN_GRAINS = 1000           # the bench aggregate's size
 MIN_ROWS = 3                # a median of fewer rows is one row's accident (a pause, a busy core)
 
